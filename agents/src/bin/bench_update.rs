@@ -1,0 +1,112 @@
+//! Benchmark of one learner update (one EM sweep plus a warm-started planning update) for
+//! SC-Rmax on the 16x16 grid and on the 2048-state heading grid (9 actions, 27 outcomes).
+//! Prints the figures; `--json PATH` writes them as one JSON object.
+
+use agents::grid::{GridConfig, GridWorld};
+use agents::learner::Learner;
+use agents::sampling::categorical;
+use agents::sc_rmax::{ScRmax, ScRmaxConfig};
+use agents::synthetic::{heading_grid, PlantedModel};
+use agents::task::EnvSpec;
+use agents::transition::Transition;
+use agents::CountTable;
+use clap::Parser;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Time SC-Rmax's update (EM sweep + warm-started value iteration), single-threaded.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Write the figures as one JSON object here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Timed updates per case (the median is reported).
+    #[arg(long, default_value_t = 200)]
+    reps: usize,
+}
+
+/// Median, 90th percentile and max of the update time in ms, each update after one new
+/// transition (what the learner does online). Every 100th update includes SC-Rmax's
+/// restart test; the median is the steady-state cost.
+fn time_updates(env: &EnvSpec, n_types: usize, counts: CountTable, reps: usize) -> (f64, f64, f64) {
+    let spec = *env.ram.spec();
+    let m = 46.0;
+    let mut learner = ScRmax::new(env, ScRmaxConfig::new(n_types, m, 7)).expect("valid config");
+    learner.replace_counts(counts).expect("same shape");
+    for _ in 0..20 {
+        learner.update();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut ms = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let t = Transition {
+            state: rng.random_range(0..spec.n_states) as u32,
+            action: rng.random_range(0..spec.n_actions) as u16,
+            outcome: rng.random_range(0..spec.n_outcomes) as u16,
+            reward: 0.0,
+        };
+        learner.observe(&t, 1.0).expect("valid transition");
+        let start = Instant::now();
+        learner.update();
+        ms.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    (ms[ms.len() / 2], ms[ms.len() * 9 / 10], ms[ms.len() - 1])
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    let grid = GridWorld::new(GridConfig::default())?;
+    let grid_env = agents::Environment::spec(&grid).clone();
+    // Counts from the grid's own true laws: 20 samples per open state.
+    let mut grid_counts = CountTable::new(*grid_env.ram.spec());
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for s in grid.eval_states() {
+        for _ in 0..20 {
+            let a = rng.random_range(0..4);
+            let o = categorical(
+                &grid.true_probs()[(s * 4 + a) * 5..(s * 4 + a + 1) * 5],
+                rng.random(),
+            );
+            grid_counts.observe(
+                &Transition {
+                    state: s as u32,
+                    action: a as u16,
+                    outcome: o as u16,
+                    reward: 0.0,
+                },
+                1.0,
+            )?;
+        }
+    }
+    let (g50, g90, gmax) = time_updates(&grid_env, 3, grid_counts, args.reps);
+
+    let big = PlantedModel::plant(heading_grid(16, 16, 8)?, 4, 64, 11);
+    let big_counts = big.sample_counts(20, 5)?;
+    let (b50, b90, bmax) = time_updates(&big.env, 4, big_counts, args.reps);
+
+    let out = json!({
+        "grid16_update_ms": g50,
+        "grid16_update_p90_ms": g90,
+        "grid16_update_max_ms": gmax,
+        "s2048_update_ms": b50,
+        "s2048_update_p90_ms": b90,
+        "s2048_update_max_ms": bmax,
+        "reps": args.reps,
+        "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state",
+    });
+    println!("grid16 update: median {g50:.3} ms  p90 {g90:.3} ms  max {gmax:.3} ms");
+    println!("s2048  update: median {b50:.3} ms  p90 {b90:.3} ms  max {bmax:.3} ms");
+    if let Some(path) = args.json {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        std::fs::write(&path, serde_json::to_string_pretty(&out)?)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

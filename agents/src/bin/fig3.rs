@@ -1,0 +1,328 @@
+//! Reproduces the paper's Fig. 3: cumulative reward of Rmax, SC-Rmax and the known-type
+//! oracle on the 16x16 grid, and the samples each needs to reach model precision and the
+//! optimal policy. Writes `fig3.csv`, `fig3.svg` and `fig3.json` into `--out`.
+
+use agents::any_learner::{LearnerKind, LearnerParams};
+use agents::bounds::l1_known_threshold;
+use agents::experiment::{run_grid, RunConfig, RunTrace};
+use agents::grid::GridConfig;
+use agents::planner::ValueIteration;
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::prelude::*;
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Reproduce the paper's Fig. 3 (SC-Rmax vs Rmax vs the known-type oracle on the 16x16 grid).
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    /// Number of seeds (each seed fixes a layout, the noise and SC-Rmax's initialisation).
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    /// Steps (samples) per run: long enough by default for every learner to reach both thresholds.
+    #[arg(long, default_value_t = 100_000)]
+    steps: usize,
+    /// Output folder.
+    #[arg(long, default_value = "target/fig3")]
+    out: PathBuf,
+    /// Number of terrain types in the grid (and SC-Rmax's K).
+    #[arg(long, default_value_t = 3)]
+    types: usize,
+    /// L1 accuracy that defines known-ness; with --delta it sets m (Weissman et al. 2003).
+    #[arg(long, default_value_t = 0.5)]
+    known_epsilon: f64,
+    /// Failure probability of the known-ness bound.
+    #[arg(long, default_value_t = 0.1)]
+    delta: f64,
+    /// Override m directly (visits per state-action, or effective visits per type-action).
+    #[arg(long)]
+    m: Option<f64>,
+    /// Model precision threshold: mean L1 error of P(.|s,a) over all open state-actions.
+    #[arg(long, default_value_t = 0.2)]
+    epsilon_model: f64,
+    /// Policy threshold, relative: V*(start) - V^pi(start) <= epsilon_policy * V*(start).
+    #[arg(long, default_value_t = 0.05)]
+    epsilon_policy: f64,
+    /// Evaluate model error and policy value every this many steps.
+    #[arg(long, default_value_t = 200)]
+    eval_every: usize,
+    /// Write a CSV row every this many steps.
+    #[arg(long, default_value_t = 100)]
+    csv_every: usize,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    if args.seeds == 0 || args.steps == 0 || args.eval_every == 0 || args.csv_every == 0 {
+        return Err("--seeds, --steps, --eval-every and --csv-every must be positive".into());
+    }
+    let m = args
+        .m
+        .unwrap_or_else(|| l1_known_threshold(5, args.known_epsilon, args.delta));
+    let vi = ValueIteration {
+        tolerance: 1e-4,
+        max_sweeps: 10_000,
+    };
+    let cfg = |seed| RunConfig {
+        steps: args.steps,
+        eval_every: args.eval_every,
+        epsilon_model: args.epsilon_model,
+        epsilon_policy: args.epsilon_policy,
+        params: LearnerParams {
+            m,
+            n_types: args.types,
+            seed,
+            vi,
+        },
+    };
+    let grid = |seed| GridConfig {
+        seed,
+        n_types: args.types,
+        ..GridConfig::default()
+    };
+    std::fs::create_dir_all(&args.out)?;
+
+    let jobs: Vec<(LearnerKind, u64)> = (0..args.seeds)
+        .flat_map(|s| LearnerKind::ALL.into_iter().map(move |k| (k, s)))
+        .collect();
+    let bar = ProgressBar::new((jobs.len() * args.steps) as u64);
+    bar.set_style(ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] {percent}% {msg} eta {eta}",
+    )?);
+    bar.set_message(format!("{} runs, m = {m}", jobs.len()));
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<RunTrace>>> = Mutex::new(vec![None; jobs.len()]);
+    let failure: Mutex<Option<String>> = Mutex::new(None);
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(kind, seed)) = jobs.get(i) else {
+                    break;
+                };
+                match run_grid(kind, grid(seed), &cfg(seed), &|n| bar.inc(n)) {
+                    Ok(trace) => results.lock().expect("results lock")[i] = Some(trace),
+                    Err(e) => {
+                        *failure.lock().expect("failure lock") =
+                            Some(format!("{} seed {seed}: {e}", kind.name()))
+                    }
+                }
+            });
+        }
+    });
+    bar.finish();
+    if let Some(e) = failure.into_inner()? {
+        return Err(e.into());
+    }
+    let traces: Vec<RunTrace> = results.into_inner()?.into_iter().flatten().collect();
+    let groups: Vec<Vec<&RunTrace>> = LearnerKind::ALL
+        .iter()
+        .map(|&k| traces.iter().filter(|t| t.learner == k).collect())
+        .collect();
+
+    write_csv(
+        &args.out.join("fig3.csv"),
+        &groups,
+        args.steps,
+        args.csv_every,
+    )?;
+    draw_svg(
+        &args.out.join("fig3.svg"),
+        &groups,
+        args.steps,
+        args.csv_every,
+    )?;
+    let summary = summarise(&args, m, &groups);
+    std::fs::write(
+        args.out.join("fig3.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&summary["ratio_rmax_over_sc_rmax"])?
+    );
+    for k in LearnerKind::ALL {
+        let l = &summary["learners"][k.name()];
+        println!(
+            "{:>16}: samples_to_model_precision {:>9.0}  samples_to_policy {:>9.0}",
+            k.name(),
+            l["samples_to_model_precision"]["mean"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            l["samples_to_policy"]["mean"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Mean and standard deviation over seeds of the cumulative reward after `step` steps.
+fn reward_stats(runs: &[&RunTrace], step: usize) -> (f64, f64) {
+    let xs: Vec<f64> = runs.iter().map(|t| t.cumulative_reward[step - 1]).collect();
+    let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+    (mean, var.sqrt())
+}
+
+fn csv_steps(steps: usize, every: usize) -> impl Iterator<Item = usize> {
+    (every..=steps)
+        .step_by(every)
+        .chain((!steps.is_multiple_of(every)).then_some(steps))
+}
+
+fn write_csv(
+    path: &Path,
+    groups: &[Vec<&RunTrace>],
+    steps: usize,
+    every: usize,
+) -> std::io::Result<()> {
+    let mut out = String::from("step");
+    for k in LearnerKind::ALL {
+        out.push_str(&format!(",{0}_mean,{0}_std", k.name()));
+    }
+    out.push('\n');
+    for step in csv_steps(steps, every) {
+        out.push_str(&step.to_string());
+        for r in groups {
+            let (m, s) = reward_stats(r, step);
+            out.push_str(&format!(",{m:.3},{s:.3}"));
+        }
+        out.push('\n');
+    }
+    std::fs::write(path, out)
+}
+
+fn draw_svg(
+    path: &Path,
+    groups: &[Vec<&RunTrace>],
+    steps: usize,
+    every: usize,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    // Per learner: (step, mean, sd) of the cumulative reward.
+    type Curve = Vec<(f64, f64, f64)>;
+    let series: Vec<(LearnerKind, Curve)> = LearnerKind::ALL
+        .iter()
+        .zip(groups)
+        .map(|(&k, runs)| {
+            (
+                k,
+                csv_steps(steps, every)
+                    .map(|s| (s as f64, reward_stats(runs, s).0, reward_stats(runs, s).1))
+                    .collect(),
+            )
+        })
+        .collect();
+    let top = series
+        .iter()
+        .flat_map(|(_, p)| p.iter().map(|(_, m, s)| m + s))
+        .fold(1.0, f64::max);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Cumulative reward on the 16x16 grid (mean ± 1 sd over seeds)",
+            ("sans-serif", 20),
+        )
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..steps as f64, 0f64..top * 1.05)?;
+    chart
+        .configure_mesh()
+        .x_desc("samples")
+        .y_desc("cumulative reward")
+        .draw()?;
+    let colours = [RED, BLUE, GREEN];
+    for ((kind, pts), colour) in series.iter().zip(colours) {
+        let band = colour.mix(0.25);
+        for sign in [-1.0, 1.0] {
+            chart.draw_series(LineSeries::new(
+                pts.iter().map(|&(x, m, s)| (x, (m + sign * s).max(0.0))),
+                band,
+            ))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|&(x, m, _)| (x, m)),
+                colour.stroke_width(2),
+            ))?
+            .label(kind.name())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Per-seed values with censoring: a run that never settles counts as `steps` and is flagged.
+fn measure(runs: &[&RunTrace], steps: usize, pick: fn(&RunTrace) -> Option<usize>) -> Value {
+    let per_seed: Vec<usize> = runs.iter().map(|t| pick(t).unwrap_or(steps)).collect();
+    let censored: Vec<bool> = runs.iter().map(|t| pick(t).is_none()).collect();
+    let mean = per_seed.iter().sum::<usize>() as f64 / per_seed.len() as f64;
+    json!({
+        "mean": mean,
+        "per_seed": per_seed,
+        "censored": censored,
+        "censored_runs": censored.iter().filter(|&&c| c).count(),
+        "mean_is_lower_bound": censored.iter().any(|&c| c),
+    })
+}
+
+fn summarise(args: &Args, m: f64, groups: &[Vec<&RunTrace>]) -> Value {
+    let mut learners = serde_json::Map::new();
+    for (k, runs) in LearnerKind::ALL.iter().zip(groups) {
+        learners.insert(
+            k.name().into(),
+            json!({
+                "samples_to_model_precision": measure(runs, args.steps, |t| t.samples_to_model_precision),
+                "samples_to_policy": measure(runs, args.steps, |t| t.samples_to_policy),
+                "final_cumulative_reward_mean": runs.iter().map(|t| t.cumulative_reward[args.steps - 1]).sum::<f64>() / runs.len() as f64,
+                "final_model_error_mean": runs.iter().filter_map(|t| t.model_error.last()).sum::<f64>() / runs.len() as f64,
+                "final_type_ari_per_seed": runs.iter().map(|t| t.final_type_ari).collect::<Vec<_>>(),
+            }),
+        );
+    }
+    let ratio = |a: &str, b: &str, what: &str| {
+        let x = learners[a][what]["mean"].as_f64().unwrap_or(f64::NAN);
+        let y = learners[b][what]["mean"].as_f64().unwrap_or(f64::NAN);
+        x / y
+    };
+    let both = |a: &str, b: &str| {
+        json!({
+            "samples_to_model_precision": ratio(a, b, "samples_to_model_precision"),
+            "samples_to_policy": ratio(a, b, "samples_to_policy"),
+        })
+    };
+    json!({
+        "environment": format!("grid 16x16, {} terrain types, 4 actions, 5 outcomes", args.types),
+        "seeds": args.seeds,
+        "steps": args.steps,
+        "m": m,
+        "m_from": format!("L1 bound, epsilon {} delta {} (unless --m)", args.known_epsilon, args.delta),
+        "gamma": GridConfig::default().gamma,
+        "epsilon_model": args.epsilon_model,
+        "epsilon_model_means": "mean over open, non-terminal state-actions of sum_s' |P_hat(s'|s,a) - P(s'|s,a)|",
+        "epsilon_policy": args.epsilon_policy,
+        "epsilon_policy_means": "V*(start) - V^pi(start) <= epsilon_policy * V*(start), pi = the learner's greedy policy, V by exact evaluation on the true model",
+        "threshold_rule": "first evaluation after which the measure stays within the threshold to the end of the run; censored at `steps` if never",
+        "eval_every": args.eval_every,
+        "learners": learners,
+        "ratio_rmax_over_sc_rmax": both("rmax", "sc_rmax"),
+        "ratio_sc_rmax_over_oracle": both("sc_rmax", "ram_rmax_oracle"),
+    })
+}

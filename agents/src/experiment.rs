@@ -1,0 +1,143 @@
+//! The online learning loop of the paper's Fig. 3, as a pure function: one learner acting in
+//! one grid world for a number of steps, measured as it goes.
+//!
+//! Thresholds are reached when a measure enters its band and stays there for the rest of the
+//! run (a momentary lucky dip does not count). A learner that never settles is censored.
+
+use crate::any_learner::{AnyLearner, LearnerKind, LearnerParams};
+use crate::env::Environment;
+use crate::error::RamError;
+use crate::grid::{GridConfig, GridWorld};
+use crate::learner::Learner;
+use crate::metrics::mean_l1_error;
+use serde::{Deserialize, Serialize};
+
+/// What to run and how to measure it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// Environment steps (samples).
+    pub steps: usize,
+    /// Measure model error and policy value every this many steps.
+    pub eval_every: usize,
+    /// Model precision: mean L1 error of `P(. | s, a)` below this.
+    pub epsilon_model: f64,
+    /// Policy: `V*(start) - V^pi(start) <= epsilon_policy * V*(start)`.
+    pub epsilon_policy: f64,
+    /// Learner parameters (the same for every learner).
+    pub params: LearnerParams,
+}
+
+/// What one run measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunTrace {
+    /// Which learner.
+    pub learner: LearnerKind,
+    /// Cumulative reward after each step.
+    pub cumulative_reward: Vec<f64>,
+    /// The steps at which the measures below were taken.
+    pub eval_steps: Vec<usize>,
+    /// Mean L1 model error at each evaluation.
+    pub model_error: Vec<f64>,
+    /// `V*(start) - V^pi(start)` at each evaluation.
+    pub policy_gap: Vec<f64>,
+    /// `V*(start)`.
+    pub optimal_value: f64,
+    /// Samples until the model error settles below `epsilon_model` (`None`: censored).
+    pub samples_to_model_precision: Option<usize>,
+    /// Samples until the policy gap settles below `epsilon_policy V*(start)` (`None`: censored).
+    pub samples_to_policy: Option<usize>,
+    /// Adjusted Rand index of the learned types against the truth at the end (visited states).
+    pub final_type_ari: f64,
+}
+
+/// Runs `kind` on the grid `grid` for `cfg.steps` steps.
+/// `progress` is called with the number of steps done since its last call, at every evaluation.
+pub fn run_grid(
+    kind: LearnerKind,
+    grid: GridConfig,
+    cfg: &RunConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<RunTrace, RamError> {
+    let mut env = GridWorld::new(grid)?;
+    let spec = env.spec().clone();
+    let mut learner = AnyLearner::new(kind, &spec, &cfg.params, Some(env.true_types()))?;
+    let backup = crate::planner::Backup::new(&spec.ram, &spec.task);
+    let n = spec.ram.spec().n_states;
+    let mut v_star = vec![0.0; n];
+    let mut pi_star = vec![0; n];
+    backup.plan(
+        &cfg.params.vi,
+        env.true_probs(),
+        None,
+        &mut v_star,
+        &mut pi_star,
+    );
+    let start = spec.task.start as usize;
+    let optimal_value = v_star[start];
+    let states = env.eval_states();
+
+    let mut trace = RunTrace {
+        learner: kind,
+        cumulative_reward: Vec::with_capacity(cfg.steps),
+        eval_steps: Vec::new(),
+        model_error: Vec::new(),
+        policy_gap: Vec::new(),
+        optimal_value,
+        samples_to_model_precision: None,
+        samples_to_policy: None,
+        final_type_ari: 0.0,
+    };
+    let mut total = 0.0;
+    learner.update();
+    for step in 1..=cfg.steps {
+        let s = env.state() as usize;
+        let a = learner.policy()[s];
+        let out = env.step(a);
+        learner.observe(&out.transition, 1.0)?;
+        learner.update();
+        total += out.transition.reward as f64;
+        trace.cumulative_reward.push(total);
+        if step % cfg.eval_every == 0 || step == cfg.steps {
+            progress((step - trace.eval_steps.last().copied().unwrap_or(0)) as u64);
+            trace.eval_steps.push(step);
+            trace.model_error.push(mean_l1_error(
+                &learner,
+                &spec.ram,
+                env.true_probs(),
+                &states,
+            ));
+            let v_pi = backup.evaluate(&cfg.params.vi, env.true_probs(), learner.policy());
+            trace.policy_gap.push(optimal_value - v_pi[start]);
+        }
+    }
+    trace.samples_to_model_precision =
+        settle(&trace.eval_steps, &trace.model_error, cfg.epsilon_model);
+    trace.samples_to_policy = settle(
+        &trace.eval_steps,
+        &trace.policy_gap,
+        cfg.epsilon_policy * optimal_value,
+    );
+    let visited: Vec<usize> = states
+        .iter()
+        .copied()
+        .filter(|&s| (0..spec.ram.spec().n_actions).any(|a| learner.counts().visits(s, a) > 0.0))
+        .collect();
+    let learned = learner.types();
+    let pick = |t: &[u32]| visited.iter().map(|&s| t[s]).collect::<Vec<u32>>();
+    trace.final_type_ari =
+        crate::metrics::adjusted_rand_index(&pick(&learned), &pick(env.true_types()));
+    Ok(trace)
+}
+
+/// The first step after which every value stays at or below `bound`.
+pub fn settle(steps: &[usize], values: &[f64], bound: f64) -> Option<usize> {
+    let mut first = None;
+    for (&step, &v) in steps.iter().zip(values) {
+        if v <= bound {
+            first.get_or_insert(step);
+        } else {
+            first = None;
+        }
+    }
+    first
+}

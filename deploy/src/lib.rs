@@ -1,0 +1,1 @@
+//! Deployment tooling: snakectl, Zenoh configs, systemd units (filled by the distributed-loop issue).

@@ -1,0 +1,1 @@
+//! The snake-rl wire contract: every Zenoh key expression and wire message (filled by the distributed-loop issue).

@@ -1,0 +1,1 @@
+//! The onboard robot bridge for the Raspberry Pi (filled by the robot-bridge issue).
