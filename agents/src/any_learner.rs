@@ -1,5 +1,9 @@
-//! One serialisable type over the three learners, chosen by name at run time (the learner
+//! One serialisable type over the learners, chosen by name at run time (the learner
 //! process and `fig3` pick one from the command line; checkpoints store it whole).
+//!
+//! SC-Rmax comes in two kinds: told `K` ([`LearnerKind::ScRmax`], `K = LearnerParams::n_types`)
+//! or learning it ([`LearnerKind::ScRmaxAuto`]). A `--clusters auto|K` option parses into
+//! [`Clusters`], and [`Clusters::sc_rmax`] turns it into the kind and parameters to build.
 
 use crate::counts::CountTable;
 use crate::error::RamError;
@@ -9,6 +13,7 @@ use crate::ram::{ActionId, RamSpec};
 use crate::ram_rmax::RamRmax;
 use crate::rmax::Rmax;
 use crate::sc_rmax::{ScRmax, ScRmaxConfig};
+use crate::sc_rmax_auto::{ScRmaxAuto, ScRmaxAutoConfig};
 use crate::task::EnvSpec;
 use crate::transition::Transition;
 use serde::{Deserialize, Serialize};
@@ -23,10 +28,12 @@ pub enum LearnerKind {
     ScRmax,
     /// RAM-Rmax with the true types.
     Oracle,
+    /// SC-Rmax learning the number of types (CRP mixture, [`crate::sc_rmax_auto`]).
+    ScRmaxAuto,
 }
 
 impl LearnerKind {
-    /// Every kind, in report order.
+    /// The kinds of the paper's Fig. 3, in report order (SC-Rmax told `K`).
     pub const ALL: [LearnerKind; 3] = [LearnerKind::Rmax, LearnerKind::ScRmax, LearnerKind::Oracle];
 
     /// The stable name used in files and on the command line.
@@ -35,6 +42,7 @@ impl LearnerKind {
             LearnerKind::Rmax => "rmax",
             LearnerKind::ScRmax => "sc_rmax",
             LearnerKind::Oracle => "ram_rmax_oracle",
+            LearnerKind::ScRmaxAuto => "sc_rmax_auto",
         }
     }
 }
@@ -46,8 +54,9 @@ impl FromStr for LearnerKind {
             "rmax" => Ok(LearnerKind::Rmax),
             "sc_rmax" | "sc-rmax" | "scrmax" => Ok(LearnerKind::ScRmax),
             "ram_rmax_oracle" | "oracle" | "ram-rmax" => Ok(LearnerKind::Oracle),
+            "sc_rmax_auto" | "sc-rmax-auto" => Ok(LearnerKind::ScRmaxAuto),
             other => Err(format!(
-                "unknown learner '{other}' (expected rmax, sc_rmax or oracle)"
+                "unknown learner '{other}' (expected rmax, sc_rmax, sc_rmax_auto or oracle)"
             )),
         }
     }
@@ -58,7 +67,7 @@ impl FromStr for LearnerKind {
 pub struct LearnerParams {
     /// Known-ness threshold `m`.
     pub m: f64,
-    /// SC-Rmax's number of types `K`.
+    /// SC-Rmax's number of types `K` (unused by [`LearnerKind::ScRmaxAuto`]).
     pub n_types: usize,
     /// SC-Rmax's initialisation seed.
     pub seed: u64,
@@ -66,7 +75,59 @@ pub struct LearnerParams {
     pub vi: ValueIteration,
 }
 
-/// Any of the three learners.
+/// How SC-Rmax gets its number of types: told (`K`) or learned (`auto`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Clusters {
+    /// `K` types, fixed.
+    Fixed(usize),
+    /// `K` learned from the data (CRP mixture).
+    Auto,
+}
+
+impl Clusters {
+    /// The SC-Rmax kind for this choice and the parameters to build it with:
+    /// `Auto` gives [`LearnerKind::ScRmaxAuto`] and `params` unchanged, `Fixed(k)` gives
+    /// [`LearnerKind::ScRmax`] with `n_types = k`.
+    pub fn sc_rmax(self, params: LearnerParams) -> (LearnerKind, LearnerParams) {
+        match self {
+            Clusters::Auto => (LearnerKind::ScRmaxAuto, params),
+            Clusters::Fixed(k) => (
+                LearnerKind::ScRmax,
+                LearnerParams {
+                    n_types: k,
+                    ..params
+                },
+            ),
+        }
+    }
+}
+
+impl FromStr for Clusters {
+    type Err = String;
+    /// `auto`, or a positive number of types.
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.eq_ignore_ascii_case("auto") {
+            return Ok(Clusters::Auto);
+        }
+        match s.parse::<usize>() {
+            Ok(k) if k > 0 => Ok(Clusters::Fixed(k)),
+            _ => Err(format!(
+                "--clusters takes 'auto' or a positive number of types (got '{s}')"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Clusters {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Clusters::Fixed(k) => write!(f, "{k}"),
+            Clusters::Auto => f.write_str("auto"),
+        }
+    }
+}
+
+/// Any of the learners.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum AnyLearner {
     /// Plain Rmax.
@@ -75,6 +136,8 @@ pub enum AnyLearner {
     ScRmax(Box<ScRmax>),
     /// The known-type oracle.
     Oracle(RamRmax),
+    /// SC-Rmax learning `K`.
+    ScRmaxAuto(Box<ScRmaxAuto>),
 }
 
 impl AnyLearner {
@@ -100,6 +163,13 @@ impl AnyLearner {
                 })?;
                 AnyLearner::Oracle(RamRmax::new(env, types.to_vec(), p.m, p.vi)?)
             }
+            LearnerKind::ScRmaxAuto => {
+                let cfg = ScRmaxAutoConfig {
+                    vi: p.vi,
+                    ..ScRmaxAutoConfig::new(p.m)
+                };
+                AnyLearner::ScRmaxAuto(Box::new(ScRmaxAuto::new(env, cfg)?))
+            }
         })
     }
 
@@ -108,6 +178,7 @@ impl AnyLearner {
             AnyLearner::Rmax(l) => l,
             AnyLearner::ScRmax(l) => l.as_ref(),
             AnyLearner::Oracle(l) => l,
+            AnyLearner::ScRmaxAuto(l) => l.as_ref(),
         }
     }
 
@@ -116,6 +187,7 @@ impl AnyLearner {
             AnyLearner::Rmax(l) => l,
             AnyLearner::ScRmax(l) => l.as_mut(),
             AnyLearner::Oracle(l) => l,
+            AnyLearner::ScRmaxAuto(l) => l.as_mut(),
         }
     }
 }

@@ -48,6 +48,22 @@ pub struct RunTrace {
     pub samples_to_policy: Option<usize>,
     /// Adjusted Rand index of the learned types against the truth at the end (visited states).
     pub final_type_ari: f64,
+    /// The number of types the learner uses at the end ([`Learner::n_types`]).
+    pub final_n_types: usize,
+    /// Online stability of the clustering between consecutive updates (published policies).
+    pub type_stability: TypeStability,
+}
+
+/// Adjusted Rand index between the clusterings of consecutive updates, over the states that
+/// had data before the earlier one (a state's first samples are not counted as a relabelling).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TypeStability {
+    /// The smallest ARI of any two consecutive updates.
+    pub min_ari: f64,
+    /// The mean ARI over all consecutive pairs.
+    pub mean_ari: f64,
+    /// Updates whose partition of the already-visited states differs from the previous one.
+    pub changed_updates: usize,
 }
 
 /// Runs `kind` on the grid `grid` for `cfg.steps` steps.
@@ -86,15 +102,37 @@ pub fn run_grid(
         samples_to_model_precision: None,
         samples_to_policy: None,
         final_type_ari: 0.0,
+        final_n_types: 0,
+        type_stability: TypeStability {
+            min_ari: 1.0,
+            mean_ari: 1.0,
+            changed_updates: 0,
+        },
     };
     let mut total = 0.0;
     learner.update();
+    let mut visited: Vec<usize> = Vec::new();
+    let mut seen = vec![false; n];
+    let mut previous = learner.types();
+    let mut ari_sum = 0.0;
     for step in 1..=cfg.steps {
         let s = env.state() as usize;
         let a = learner.policy()[s];
         let out = env.step(a);
         learner.observe(&out.transition, 1.0)?;
         learner.update();
+        let now = learner.types();
+        let pick = |t: &[u32]| visited.iter().map(|&s| t[s]).collect::<Vec<u32>>();
+        let ari = crate::metrics::adjusted_rand_index(&pick(&previous), &pick(&now));
+        let st = &mut trace.type_stability;
+        st.min_ari = st.min_ari.min(ari);
+        st.changed_updates += usize::from(ari < 1.0);
+        ari_sum += ari;
+        previous = now;
+        if !seen[s] {
+            seen[s] = true;
+            visited.push(s);
+        }
         total += out.transition.reward as f64;
         trace.cumulative_reward.push(total);
         if step % cfg.eval_every == 0 || step == cfg.steps {
@@ -126,6 +164,8 @@ pub fn run_grid(
     let pick = |t: &[u32]| visited.iter().map(|&s| t[s]).collect::<Vec<u32>>();
     trace.final_type_ari =
         crate::metrics::adjusted_rand_index(&pick(&learned), &pick(env.true_types()));
+    trace.final_n_types = learner.n_types();
+    trace.type_stability.mean_ari = ari_sum / cfg.steps.max(1) as f64;
     Ok(trace)
 }
 

@@ -4,7 +4,8 @@
 //!
 //! - [`ram`]: the relocation action model (`eta`, `zeta`), [`counts`]: its sufficient statistics.
 //! - [`learner`]: the shared interface; [`rmax`], [`ram_rmax`] (the known-type oracle) and
-//!   [`sc_rmax`] (EM state clustering) implement it.
+//!   [`sc_rmax`] (EM state clustering) implement it; [`sc_rmax_auto`] learns the number of
+//!   types too ([`crp`]: a Chinese-restaurant-process mixture of [`dirichlet_multinomial`] types).
 //! - [`planner`]: value iteration with the soft Rmax backup.
 //! - [`gait`]: the paper's Eq. 1 and the motion primitives.
 //! - [`grid`]: the paper's 16x16 grid benchmark; [`metrics`]: model error and clustering scores.
@@ -12,6 +13,8 @@
 pub mod any_learner;
 pub mod bounds;
 pub mod counts;
+pub mod crp;
+pub mod dirichlet_multinomial;
 pub mod env;
 pub mod error;
 pub mod experiment;
@@ -26,11 +29,13 @@ pub mod ram_rmax;
 pub mod rmax;
 pub mod sampling;
 pub mod sc_rmax;
+pub mod sc_rmax_auto;
+pub mod seeding;
 pub mod synthetic;
 pub mod task;
 pub mod transition;
 
-pub use any_learner::{AnyLearner, LearnerKind, LearnerParams};
+pub use any_learner::{AnyLearner, Clusters, LearnerKind, LearnerParams};
 pub use counts::CountTable;
 pub use env::{Environment, Step};
 pub use error::RamError;

@@ -42,6 +42,7 @@ use crate::learner::{Learner, UpdateStats};
 use crate::plan_state::{mean_over_actions, PlanState};
 use crate::planner::ValueIteration;
 use crate::ram::{ActionId, RamSpec};
+use crate::seeding::{farthest_first, smoothed_law, state_total};
 use crate::task::EnvSpec;
 use crate::transition::Transition;
 use rand::{Rng, SeedableRng};
@@ -286,8 +287,8 @@ impl ScRmax {
         }
     }
 
-    /// Fits a fresh model by batch EM from [`Self::farthest_first`] and adopts it if it
-    /// explains the counts better than the current one. Returns the sweeps spent.
+    /// Fits a fresh model by batch EM from farthest-first types ([`crate::seeding`]) and
+    /// adopts it if it explains the counts better than the current one. Returns the sweeps spent.
     pub fn restart(&mut self) -> usize {
         const SWEEPS: usize = 100;
         let Some(theta) = self.farthest_first() else {
@@ -304,74 +305,16 @@ impl ScRmax {
         used + 1
     }
 
-    /// Farthest-first initial types: the first centre is the state with the most data, each
-    /// next one the state whose smoothed outcome laws are farthest (mean L1 over the actions
-    /// both have data for) from every centre chosen so far. `None` with fewer than `K`
-    /// visited states. Deterministic: ties go to the lowest state index.
+    /// Farthest-first initial types ([`crate::seeding::farthest_first`] over the visited
+    /// states): each centre's smoothed outcome laws. `None` with fewer than `K` visited states.
     fn farthest_first(&self) -> Option<Vec<f64>> {
         let spec = *self.counts.spec();
         let (na, h) = (spec.n_actions, spec.n_outcomes);
-        let per_state = na * h;
         let alpha = self.cfg.alpha0;
-        let smoothed = |s: usize, a: usize| -> Vec<f64> {
-            let row = self.counts.row(s, a);
-            let z: f64 = row.iter().sum::<f64>() + alpha * h as f64;
-            row.iter().map(|c| (c + alpha) / z).collect()
-        };
         let visited: Vec<usize> = (0..spec.n_states)
-            .filter(|&s| {
-                self.counts.as_slice()[s * per_state..(s + 1) * per_state]
-                    .iter()
-                    .any(|&c| c > 0.0)
-            })
+            .filter(|&s| state_total(&self.counts, s) > 0.0)
             .collect();
-        if visited.len() < self.cfg.n_types {
-            return None;
-        }
-        let data = |s: usize| {
-            self.counts.as_slice()[s * per_state..(s + 1) * per_state]
-                .iter()
-                .sum::<f64>()
-        };
-        let distance = |s: usize, t: usize| -> f64 {
-            let shared: Vec<usize> = (0..na)
-                .filter(|&a| self.counts.visits(s, a) > 0.0 && self.counts.visits(t, a) > 0.0)
-                .collect();
-            if shared.is_empty() {
-                return 0.0;
-            }
-            let total: f64 = shared
-                .iter()
-                .map(|&a| {
-                    smoothed(s, a)
-                        .iter()
-                        .zip(smoothed(t, a))
-                        .map(|(p, q)| (p - q).abs())
-                        .sum::<f64>()
-                })
-                .sum();
-            total / shared.len() as f64
-        };
-        let mut centres =
-            vec![visited
-                .iter()
-                .copied()
-                .fold(visited[0], |b, s| if data(s) > data(b) { s } else { b })];
-        let mut nearest: Vec<f64> = visited.iter().map(|&s| distance(s, centres[0])).collect();
-        while centres.len() < self.cfg.n_types {
-            let (i, _) = nearest
-                .iter()
-                .enumerate()
-                .fold(
-                    (0, f64::NEG_INFINITY),
-                    |b, (i, &d)| if d > b.1 { (i, d) } else { b },
-                );
-            let c = visited[i];
-            centres.push(c);
-            for (d, &s) in nearest.iter_mut().zip(&visited) {
-                *d = d.min(distance(s, c));
-            }
-        }
+        let centres = farthest_first(&self.counts, &visited, self.cfg.n_types, alpha)?;
         // Each centre's laws; actions it has no data for take the pooled law of all states.
         let pooled: Vec<Vec<f64>> = (0..na)
             .map(|a| {
@@ -389,7 +332,7 @@ impl ScRmax {
         for &c in &centres {
             for (a, pooled_a) in pooled.iter().enumerate() {
                 theta.extend(if self.counts.visits(c, a) > 0.0 {
-                    smoothed(c, a)
+                    smoothed_law(&self.counts, c, a, alpha)
                 } else {
                     pooled_a.clone()
                 });

@@ -1,1 +1,20 @@
-//! Deployment tooling: snakectl, Zenoh configs, systemd units (filled by the distributed-loop issue).
+//! # deploy: snakectl and the deployment files
+//!
+//! - [`up`]: `snakectl up` launches a local cluster (a router in snakectl, the learner and N
+//!   sim workers as separate processes on loopback TCP), shows progress, stops it cleanly.
+//! - [`watch`]: `snakectl watch policy` prints each policy version as it arrives.
+//! - [`status`]: `snakectl status` lists the live nodes from their liveliness tokens.
+//! - [`router`]: `snakectl router` runs a Zenoh router.
+//! - [`record`] / [`replay`]: `snakectl record` and `snakectl replay` of [`snakelog`] files.
+//! - [`children`]: the child-process guard.
+//!
+//! The Zenoh configs for real deployments (router, peer, client) are in `deploy/`.
+
+pub mod children;
+pub mod record;
+pub mod replay;
+pub mod router;
+pub mod snakelog;
+pub mod status;
+pub mod up;
+pub mod watch;

@@ -1,1 +1,26 @@
-//! Rapier physics of the four-link soft snake and the snake MDP (filled by the snake-physics issue).
+//! # sim: the four-link soft snake in Rapier, and the snake MDP
+//!
+//! - [`config`]: every parameter, loaded from JSON with documented defaults.
+//! - [`terrain`]: the grid of typed cells (the hidden types of the RAM) and the arena walls.
+//! - [`friction`]: the anisotropic Coulomb law of Hu et al. (2009), capped per step.
+//! - [`snake`]: the body (rigid segments on revolute impulse joints), PWM and chamber
+//!   dynamics, Eq. 1 gait and the validation curvature wave.
+//! - [`world`]: many isolated snakes per Rapier world, worlds on several threads.
+//! - [`sensors`]: noisy per-link curvature sensors.
+//! - [`mdp`]: the snake MDP (`agents::Environment`) and its batched many-snake form.
+
+pub mod config;
+pub mod friction;
+pub mod mdp;
+pub mod sensors;
+pub mod snake;
+pub mod terrain;
+#[cfg(feature = "worker")]
+pub mod worker;
+pub mod world;
+
+pub use config::{ConfigError, SimConfig};
+pub use mdp::{SnakeBatch, SnakeMdp};
+pub use snake::{CurvatureWave, Drive, Pose2, Snake};
+pub use terrain::{Terrain, TerrainType};
+pub use world::SnakeWorld;

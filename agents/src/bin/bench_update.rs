@@ -1,11 +1,13 @@
 //! Benchmark of one learner update (one EM sweep plus a warm-started planning update) for
-//! SC-Rmax on the 16x16 grid and on the 2048-state heading grid (9 actions, 27 outcomes).
+//! SC-Rmax on the 16x16 grid and on the 2048-state heading grid (9 actions, 27 outcomes),
+//! and of SC-Rmax learning `K` (CRP reclustering plus the same planning) on the 2048 states.
 //! Prints the figures; `--json PATH` writes them as one JSON object.
 
 use agents::grid::{GridConfig, GridWorld};
 use agents::learner::Learner;
 use agents::sampling::categorical;
 use agents::sc_rmax::{ScRmax, ScRmaxConfig};
+use agents::sc_rmax_auto::{ScRmaxAuto, ScRmaxAutoConfig};
 use agents::synthetic::{heading_grid, PlantedModel};
 use agents::task::EnvSpec;
 use agents::transition::Transition;
@@ -17,7 +19,8 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Time SC-Rmax's update (EM sweep + warm-started value iteration), single-threaded.
+/// Time SC-Rmax's update (EM sweep + warm-started value iteration), single-threaded, and that
+/// of SC-Rmax learning K (CRP reclustering + the same planning).
 #[derive(Parser, Debug)]
 #[command(version, about)]
 struct Args {
@@ -29,13 +32,20 @@ struct Args {
     reps: usize,
 }
 
+/// Known-ness threshold of every case.
+const M: f64 = 46.0;
+
 /// Median, 90th percentile and max of the update time in ms, each update after one new
 /// transition (what the learner does online). Every 100th update includes SC-Rmax's
-/// restart test; the median is the steady-state cost.
-fn time_updates(env: &EnvSpec, n_types: usize, counts: CountTable, reps: usize) -> (f64, f64, f64) {
+/// restart test (for `auto`: the split/merge test; every 20th a full reassignment sweep);
+/// the median is the steady-state cost.
+fn time_updates(
+    env: &EnvSpec,
+    mut learner: impl Learner,
+    counts: CountTable,
+    reps: usize,
+) -> (f64, f64, f64, usize) {
     let spec = *env.ram.spec();
-    let m = 46.0;
-    let mut learner = ScRmax::new(env, ScRmaxConfig::new(n_types, m, 7)).expect("valid config");
     learner.replace_counts(counts).expect("same shape");
     for _ in 0..20 {
         learner.update();
@@ -55,7 +65,8 @@ fn time_updates(env: &EnvSpec, n_types: usize, counts: CountTable, reps: usize) 
         ms.push(start.elapsed().as_secs_f64() * 1e3);
     }
     ms.sort_by(f64::total_cmp);
-    (ms[ms.len() / 2], ms[ms.len() * 9 / 10], ms[ms.len() - 1])
+    let k = learner.n_types();
+    (ms[ms.len() / 2], ms[ms.len() * 9 / 10], ms[ms.len() - 1], k)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -83,11 +94,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             )?;
         }
     }
-    let (g50, g90, gmax) = time_updates(&grid_env, 3, grid_counts, args.reps);
+    let fixed = |env: &EnvSpec, k: usize| ScRmax::new(env, ScRmaxConfig::new(k, M, 7));
+    let (g50, g90, gmax, _) = time_updates(&grid_env, fixed(&grid_env, 3)?, grid_counts, args.reps);
 
     let big = PlantedModel::plant(heading_grid(16, 16, 8)?, 4, 64, 11);
     let big_counts = big.sample_counts(20, 5)?;
-    let (b50, b90, bmax) = time_updates(&big.env, 4, big_counts, args.reps);
+    let (b50, b90, bmax, _) =
+        time_updates(&big.env, fixed(&big.env, 4)?, big_counts.clone(), args.reps);
+    let auto = ScRmaxAuto::new(&big.env, ScRmaxAutoConfig::new(M))?;
+    let (a50, a90, amax, a_k) = time_updates(&big.env, auto, big_counts, args.reps);
 
     let out = json!({
         "grid16_update_ms": g50,
@@ -96,11 +111,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "s2048_update_ms": b50,
         "s2048_update_p90_ms": b90,
         "s2048_update_max_ms": bmax,
+        "s2048_auto_update_ms": a50,
+        "s2048_auto_update_p90_ms": a90,
+        "s2048_auto_update_max_ms": amax,
+        "s2048_auto_over_fixed_ratio": a50 / b50,
+        "s2048_auto_n_types": a_k,
         "reps": args.reps,
-        "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state",
+        "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state; s2048_auto: ScRmaxAuto::update (CRP reassignment of the changed state, a full sweep every 20 updates, split/merge every 100, refresh, the same planning) on the same counts, K learned",
     });
     println!("grid16 update: median {g50:.3} ms  p90 {g90:.3} ms  max {gmax:.3} ms");
     println!("s2048  update: median {b50:.3} ms  p90 {b90:.3} ms  max {bmax:.3} ms");
+    println!(
+        "s2048  auto:   median {a50:.3} ms  p90 {a90:.3} ms  max {amax:.3} ms  ratio {:.2}  K learned {a_k} (planted 4)",
+        a50 / b50
+    );
     if let Some(path) = args.json {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;

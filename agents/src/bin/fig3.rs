@@ -1,13 +1,16 @@
 //! Reproduces the paper's Fig. 3: cumulative reward of Rmax, SC-Rmax and the known-type
 //! oracle on the 16x16 grid, and the samples each needs to reach model precision and the
 //! optimal policy. Writes `fig3.csv`, `fig3.svg` and `fig3.json` into `--out`.
+//! `--clusters auto` runs SC-Rmax learning its number of types; `--k-sweep` runs the
+//! experiment of [`k_sweep`] instead.
 
-use agents::any_learner::{LearnerKind, LearnerParams};
+use agents::any_learner::{Clusters, LearnerKind, LearnerParams};
 use agents::bounds::l1_known_threshold;
 use agents::experiment::{run_grid, RunConfig, RunTrace};
 use agents::grid::GridConfig;
 use agents::planner::ValueIteration;
-use clap::Parser;
+use clap::parser::ValueSource;
+use clap::{CommandFactory, FromArgMatches, Parser};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 use serde_json::{json, Value};
@@ -15,22 +18,37 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
+#[path = "fig3/k_sweep.rs"]
+mod k_sweep;
+
 /// Reproduce the paper's Fig. 3 (SC-Rmax vs Rmax vs the known-type oracle on the 16x16 grid).
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Args {
-    /// Number of seeds (each seed fixes a layout, the noise and SC-Rmax's initialisation).
+    /// Number of seeds (each seed fixes a layout, the noise and SC-Rmax's initialisation;
+    /// with --k-sweep the default is that of the sweep, 10).
     #[arg(long, default_value_t = 10)]
     seeds: u64,
-    /// Steps (samples) per run: long enough by default for every learner to reach both thresholds.
+    /// Steps (samples) per run: long enough by default for every learner to reach both
+    /// thresholds (100000; with --k-sweep 60000).
     #[arg(long, default_value_t = 100_000)]
     steps: usize,
     /// Output folder.
     #[arg(long, default_value = "target/fig3")]
     out: PathBuf,
-    /// Number of terrain types in the grid (and SC-Rmax's K).
+    /// Number of terrain types in the grid (and SC-Rmax's K unless --clusters says otherwise).
     #[arg(long, default_value_t = 3)]
     types: usize,
+    /// SC-Rmax's number of types: a number, or `auto` to learn it (CRP mixture). Default: --types.
+    #[arg(long)]
+    clusters: Option<Clusters>,
+    /// Run the K-sweep instead: grids with --k-values true types, learners not told, comparing
+    /// auto, K = true, K too small, K too large, Rmax and the oracle. Writes k_sweep.{json,csv,svg}.
+    #[arg(long)]
+    k_sweep: bool,
+    /// The true numbers of types of the K-sweep.
+    #[arg(long, value_delimiter = ',', default_values_t = [2, 3, 5, 8])]
+    k_values: Vec<usize>,
     /// L1 accuracy that defines known-ness; with --delta it sets m (Weissman et al. 2003).
     #[arg(long, default_value_t = 0.5)]
     known_epsilon: f64,
@@ -44,7 +62,7 @@ struct Args {
     #[arg(long, default_value_t = 0.2)]
     epsilon_model: f64,
     /// Policy threshold, relative: V*(start) - V^pi(start) <= epsilon_policy * V*(start).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.1)]
     epsilon_policy: f64,
     /// Evaluate model error and policy value every this many steps.
     #[arg(long, default_value_t = 200)]
@@ -58,90 +76,72 @@ struct Args {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args = Args::parse();
+    let matches = Args::command().get_matches();
+    let mut args = Args::from_arg_matches(&matches)?;
+    let defaulted = |id: &str| matches.value_source(id) == Some(ValueSource::DefaultValue);
+    if args.k_sweep && defaulted("steps") {
+        args.steps = k_sweep::STEPS;
+    }
+    if args.k_sweep && defaulted("seeds") {
+        args.seeds = k_sweep::SEEDS;
+    }
     if args.seeds == 0 || args.steps == 0 || args.eval_every == 0 || args.csv_every == 0 {
         return Err("--seeds, --steps, --eval-every and --csv-every must be positive".into());
     }
     let m = args
         .m
         .unwrap_or_else(|| l1_known_threshold(5, args.known_epsilon, args.delta));
-    let vi = ValueIteration {
-        tolerance: 1e-4,
-        max_sweeps: 10_000,
-    };
-    let cfg = |seed| RunConfig {
-        steps: args.steps,
-        eval_every: args.eval_every,
-        epsilon_model: args.epsilon_model,
-        epsilon_policy: args.epsilon_policy,
-        params: LearnerParams {
-            m,
-            n_types: args.types,
-            seed,
-            vi,
-        },
-    };
-    let grid = |seed| GridConfig {
-        seed,
+    if args.k_sweep {
+        return k_sweep::run(&args, m);
+    }
+    let params = LearnerParams {
+        m,
         n_types: args.types,
-        ..GridConfig::default()
+        seed: 0,
+        vi: VI,
     };
+    let (sc_kind, sc_params) = args
+        .clusters
+        .unwrap_or(Clusters::Fixed(args.types))
+        .sc_rmax(params);
+    let kinds = [LearnerKind::Rmax, sc_kind, LearnerKind::Oracle];
     std::fs::create_dir_all(&args.out)?;
 
-    let jobs: Vec<(LearnerKind, u64)> = (0..args.seeds)
-        .flat_map(|s| LearnerKind::ALL.into_iter().map(move |k| (k, s)))
+    let args = &args;
+    let jobs: Vec<Job> = (0..args.seeds)
+        .flat_map(|seed| {
+            kinds.into_iter().map(move |kind| Job {
+                kind,
+                grid: GridConfig {
+                    seed,
+                    n_types: args.types,
+                    ..GridConfig::default()
+                },
+                run: run_config(args, LearnerParams { seed, ..sc_params }),
+            })
+        })
         .collect();
-    let bar = ProgressBar::new((jobs.len() * args.steps) as u64);
-    bar.set_style(ProgressStyle::with_template(
-        "{elapsed_precise} [{bar:40}] {percent}% {msg} eta {eta}",
-    )?);
-    bar.set_message(format!("{} runs, m = {m}", jobs.len()));
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<RunTrace>>> = Mutex::new(vec![None; jobs.len()]);
-    let failure: Mutex<Option<String>> = Mutex::new(None);
-    let threads = args
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&(kind, seed)) = jobs.get(i) else {
-                    break;
-                };
-                match run_grid(kind, grid(seed), &cfg(seed), &|n| bar.inc(n)) {
-                    Ok(trace) => results.lock().expect("results lock")[i] = Some(trace),
-                    Err(e) => {
-                        *failure.lock().expect("failure lock") =
-                            Some(format!("{} seed {seed}: {e}", kind.name()))
-                    }
-                }
-            });
-        }
-    });
-    bar.finish();
-    if let Some(e) = failure.into_inner()? {
-        return Err(e.into());
-    }
-    let traces: Vec<RunTrace> = results.into_inner()?.into_iter().flatten().collect();
-    let groups: Vec<Vec<&RunTrace>> = LearnerKind::ALL
+    let traces = run_jobs(&jobs, args, &format!("{} runs, m = {m}", jobs.len()))?;
+    let groups: Vec<Vec<&RunTrace>> = kinds
         .iter()
         .map(|&k| traces.iter().filter(|t| t.learner == k).collect())
         .collect();
 
     write_csv(
         &args.out.join("fig3.csv"),
+        &kinds,
         &groups,
         args.steps,
         args.csv_every,
     )?;
     draw_svg(
         &args.out.join("fig3.svg"),
+        &kinds,
         &groups,
         args.steps,
         args.csv_every,
     )?;
-    let summary = summarise(&args, m, &groups);
+    let summary = summarise(args, m, &kinds, &groups);
     std::fs::write(
         args.out.join("fig3.json"),
         serde_json::to_string_pretty(&summary)?,
@@ -150,7 +150,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{}",
         serde_json::to_string_pretty(&summary["ratio_rmax_over_sc_rmax"])?
     );
-    for k in LearnerKind::ALL {
+    for k in kinds {
         let l = &summary["learners"][k.name()];
         println!(
             "{:>16}: samples_to_model_precision {:>9.0}  samples_to_policy {:>9.0}",
@@ -163,6 +163,71 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// Planning stopping rule of every run.
+const VI: ValueIteration = ValueIteration {
+    tolerance: 1e-4,
+    max_sweeps: 10_000,
+};
+
+/// One run: a learner on a grid.
+struct Job {
+    kind: LearnerKind,
+    grid: GridConfig,
+    run: RunConfig,
+}
+
+fn run_config(args: &Args, params: LearnerParams) -> RunConfig {
+    RunConfig {
+        steps: args.steps,
+        eval_every: args.eval_every,
+        epsilon_model: args.epsilon_model,
+        epsilon_policy: args.epsilon_policy,
+        params,
+    }
+}
+
+/// Runs every job on `--threads` threads with a progress bar; traces come back in job order.
+fn run_jobs(
+    jobs: &[Job],
+    args: &Args,
+    message: &str,
+) -> Result<Vec<RunTrace>, Box<dyn std::error::Error>> {
+    let steps: usize = jobs.iter().map(|j| j.run.steps).sum();
+    let bar = ProgressBar::new(steps as u64);
+    bar.set_style(ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] {percent}% {msg} eta {eta}",
+    )?);
+    bar.set_message(message.to_string());
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<RunTrace>>> = Mutex::new(vec![None; jobs.len()]);
+    let failure: Mutex<Option<String>> = Mutex::new(None);
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(job) = jobs.get(i) else {
+                    break;
+                };
+                match run_grid(job.kind, job.grid, &job.run, &|n| bar.inc(n)) {
+                    Ok(trace) => results.lock().expect("results lock")[i] = Some(trace),
+                    Err(e) => {
+                        *failure.lock().expect("failure lock") =
+                            Some(format!("{} seed {}: {e}", job.kind.name(), job.grid.seed))
+                    }
+                }
+            });
+        }
+    });
+    bar.finish();
+    if let Some(e) = failure.into_inner()? {
+        return Err(e.into());
+    }
+    Ok(results.into_inner()?.into_iter().flatten().collect())
 }
 
 /// Mean and standard deviation over seeds of the cumulative reward after `step` steps.
@@ -181,12 +246,13 @@ fn csv_steps(steps: usize, every: usize) -> impl Iterator<Item = usize> {
 
 fn write_csv(
     path: &Path,
+    kinds: &[LearnerKind],
     groups: &[Vec<&RunTrace>],
     steps: usize,
     every: usize,
 ) -> std::io::Result<()> {
     let mut out = String::from("step");
-    for k in LearnerKind::ALL {
+    for k in kinds {
         out.push_str(&format!(",{0}_mean,{0}_std", k.name()));
     }
     out.push('\n');
@@ -203,6 +269,7 @@ fn write_csv(
 
 fn draw_svg(
     path: &Path,
+    kinds: &[LearnerKind],
     groups: &[Vec<&RunTrace>],
     steps: usize,
     every: usize,
@@ -211,7 +278,7 @@ fn draw_svg(
     root.fill(&WHITE)?;
     // Per learner: (step, mean, sd) of the cumulative reward.
     type Curve = Vec<(f64, f64, f64)>;
-    let series: Vec<(LearnerKind, Curve)> = LearnerKind::ALL
+    let series: Vec<(LearnerKind, Curve)> = kinds
         .iter()
         .zip(groups)
         .map(|(&k, runs)| {
@@ -283,9 +350,9 @@ fn measure(runs: &[&RunTrace], steps: usize, pick: fn(&RunTrace) -> Option<usize
     })
 }
 
-fn summarise(args: &Args, m: f64, groups: &[Vec<&RunTrace>]) -> Value {
+fn summarise(args: &Args, m: f64, kinds: &[LearnerKind], groups: &[Vec<&RunTrace>]) -> Value {
     let mut learners = serde_json::Map::new();
-    for (k, runs) in LearnerKind::ALL.iter().zip(groups) {
+    for (k, runs) in kinds.iter().zip(groups) {
         learners.insert(
             k.name().into(),
             json!({
@@ -294,6 +361,8 @@ fn summarise(args: &Args, m: f64, groups: &[Vec<&RunTrace>]) -> Value {
                 "final_cumulative_reward_mean": runs.iter().map(|t| t.cumulative_reward[args.steps - 1]).sum::<f64>() / runs.len() as f64,
                 "final_model_error_mean": runs.iter().filter_map(|t| t.model_error.last()).sum::<f64>() / runs.len() as f64,
                 "final_type_ari_per_seed": runs.iter().map(|t| t.final_type_ari).collect::<Vec<_>>(),
+                "final_n_types_per_seed": runs.iter().map(|t| t.final_n_types).collect::<Vec<_>>(),
+                "consecutive_type_ari_min": runs.iter().map(|t| t.type_stability.min_ari).fold(1.0, f64::min),
             }),
         );
     }
@@ -322,7 +391,8 @@ fn summarise(args: &Args, m: f64, groups: &[Vec<&RunTrace>]) -> Value {
         "threshold_rule": "first evaluation after which the measure stays within the threshold to the end of the run; censored at `steps` if never",
         "eval_every": args.eval_every,
         "learners": learners,
-        "ratio_rmax_over_sc_rmax": both("rmax", "sc_rmax"),
-        "ratio_sc_rmax_over_oracle": both("sc_rmax", "ram_rmax_oracle"),
+        "sc_rmax_learner": kinds[1].name(),
+        "ratio_rmax_over_sc_rmax": both("rmax", kinds[1].name()),
+        "ratio_sc_rmax_over_oracle": both(kinds[1].name(), "ram_rmax_oracle"),
     })
 }

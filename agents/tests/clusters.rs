@@ -1,0 +1,375 @@
+//! SC-Rmax learning the number of types: the CRP clustering's moves, its invariants, and the
+//! learner built on it.
+
+use agents::any_learner::{AnyLearner, Clusters, LearnerKind, LearnerParams};
+use agents::crp::{CrpClustering, CrpConfig, UNASSIGNED};
+use agents::experiment::{run_grid, RunConfig};
+use agents::grid::{GridConfig, GridWorld};
+use agents::metrics::adjusted_rand_index;
+use agents::planner::ValueIteration;
+use agents::sampling::categorical;
+use agents::sc_rmax_auto::{ScRmaxAuto, ScRmaxAutoConfig};
+use agents::synthetic::PlantedModel;
+use agents::{CountTable, Environment, Learner, RamSpec, Transition};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Adds `n` samples of state `s` drawn from `laws` (`A x H`, the state's true type), actions uniform.
+fn add_samples(counts: &mut CountTable, s: usize, laws: &[f64], n: usize, rng: &mut ChaCha8Rng) {
+    let spec = *counts.spec();
+    let h = spec.n_outcomes;
+    for _ in 0..n {
+        let a = rng.random_range(0..spec.n_actions);
+        let o = categorical(&laws[a * h..(a + 1) * h], rng.random());
+        let t = Transition {
+            state: s as u32,
+            action: a as u16,
+            outcome: o as u16,
+            reward: 0.0,
+        };
+        counts.observe(&t, 1.0).unwrap();
+    }
+}
+
+/// The laws of grid terrain `k` as `A x H`.
+fn terrain(k: usize) -> Vec<f64> {
+    (0..4)
+        .flat_map(|a| agents::grid::TERRAINS[k].outcome_law(a))
+        .collect()
+}
+
+fn fit(c: &mut CrpClustering, counts: &CountTable) {
+    c.repool(counts);
+    for _ in 0..3 {
+        c.full_sweep(counts);
+        c.merge_pass();
+        c.split_pass(counts);
+        c.check(counts).unwrap();
+    }
+    c.full_sweep(counts);
+}
+
+const GRID: RamSpec = RamSpec {
+    n_states: 256,
+    n_actions: 4,
+    n_outcomes: 5,
+};
+
+#[test]
+fn types_are_born_when_the_truth_grows_and_die_when_it_shrinks() {
+    // Phase 1: states 0..100 are carpet, 100..200 sand: two types.
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut counts = CountTable::new(GRID);
+    for s in 0..200 {
+        add_samples(&mut counts, s, &terrain(s / 100), 30, &mut rng);
+    }
+    let mut c = CrpClustering::new(GRID, CrpConfig::default());
+    fit(&mut c, &counts);
+    assert_eq!(c.n_types(), 2, "sizes {:?}", c.sizes());
+    // Phase 2: states 200..256 start to be seen, and they are mud: a third type is born.
+    // (60 samples each: with 30, one state in 56 can look like sand by chance.)
+    for s in 200..256 {
+        add_samples(&mut counts, s, &terrain(4), 60, &mut rng);
+    }
+    c.repool(&counts);
+    c.sweep(&counts, &(200..256).collect::<Vec<_>>());
+    c.check(&counts).unwrap();
+    assert_eq!(c.n_types(), 3, "sizes {:?}", c.sizes());
+    // The first mud states, seen before the new type had data, joined sand; the next sweep
+    // moves them over.
+    c.full_sweep(&counts);
+    let mud = c.assignment()[255];
+    assert!(
+        (200..256).all(|s| c.assignment()[s] == mud),
+        "{:?}",
+        &c.assignment()[200..256]
+    );
+    assert!((0..200).all(|s| c.assignment()[s] != mud));
+    // Phase 3: the terrain is re-surveyed and everything turns out to be carpet: types die.
+    let mut resurvey = CountTable::new(GRID);
+    for s in 0..256 {
+        add_samples(&mut resurvey, s, &terrain(0), 30, &mut rng);
+    }
+    fit(&mut c, &resurvey);
+    assert_eq!(c.n_types(), 1, "sizes {:?}", c.sizes());
+    assert!(c.assignment().iter().all(|&z| z == 0));
+}
+
+#[test]
+fn a_state_whose_data_contradicts_its_type_is_moved() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut counts = CountTable::new(GRID);
+    for s in 0..200 {
+        add_samples(&mut counts, s, &terrain(s / 100), 30, &mut rng);
+    }
+    let mut c = CrpClustering::new(GRID, CrpConfig::default());
+    fit(&mut c, &counts);
+    let (carpet, sand) = (c.assignment()[0], c.assignment()[150]);
+    assert_ne!(carpet, sand);
+    assert_eq!(c.assignment()[42], carpet);
+    // State 42 turns out to be sand: 150 new sand samples outweigh its 30 carpet ones.
+    add_samples(&mut counts, 42, &terrain(1), 150, &mut rng);
+    c.repool(&counts);
+    assert_eq!(c.sweep(&counts, &[42]), 1);
+    assert_eq!(c.assignment()[42], sand);
+    c.check(&counts).unwrap();
+}
+
+#[test]
+fn the_learner_recovers_the_grid_types_and_its_tables_follow_k() {
+    // Counts from the 3-type grid's true laws, 40 a state, given whole.
+    let grid = GridWorld::new(GridConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut counts = CountTable::new(*grid.spec().ram.spec());
+    let states = grid.eval_states();
+    for &s in &states {
+        let laws = &grid.true_probs()[s * 20..(s + 1) * 20];
+        add_samples(&mut counts, s, laws, 40, &mut rng);
+    }
+    let mut l = ScRmaxAuto::new(grid.spec(), ScRmaxAutoConfig::new(46.0)).unwrap();
+    assert_eq!(l.n_types(), 1);
+    l.replace_counts(counts).unwrap();
+    for _ in 0..100 {
+        l.update();
+    }
+    assert_eq!(l.n_types(), 3);
+    let pick = |t: &[u32]| states.iter().map(|&s| t[s]).collect::<Vec<u32>>();
+    let ari = adjusted_rand_index(&pick(&l.types()), &pick(grid.true_types()));
+    assert!(ari > 0.95, "ARI {ari}");
+    assert!(l.types().iter().all(|&k| (k as usize) < l.n_types()));
+    // With ~80 samples a type-action pair on each of 3 types, most open states are known.
+    let known = l.knownness();
+    let share = states.iter().filter(|&&s| known[s] == 1.0).count() as f64 / states.len() as f64;
+    assert!(share > 0.9, "known share {share}");
+    // Every published law is a distribution.
+    let mut p = [0.0; 5];
+    for s in 0..256 {
+        for a in 0..4 {
+            l.outcome_probs(s, a, &mut p);
+            assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        }
+    }
+    // The truth shrinks to one type: K follows and every table stays in range.
+    let mut one = CountTable::new(*grid.spec().ram.spec());
+    for &s in &states {
+        add_samples(&mut one, s, &terrain(0), 40, &mut rng);
+    }
+    l.replace_counts(one).unwrap();
+    for _ in 0..100 {
+        l.update();
+        assert!(l.types().iter().all(|&k| (k as usize) < l.n_types()));
+        assert!(l.knownness().iter().all(|&c| (0.0..=1.0).contains(&c)));
+        assert!(l.policy().iter().all(|&a| a < 4));
+    }
+    assert_eq!(l.n_types(), 1);
+}
+
+#[test]
+fn moves_never_lower_the_posterior() {
+    let grid = GridWorld::new(GridConfig::default()).unwrap();
+    let planted = PlantedModel::plant(grid.spec().clone(), 4, 16, 5);
+    let counts = planted.sample_counts(10, 6).unwrap();
+    let mut c = CrpClustering::new(GRID, CrpConfig::default());
+    c.repool(&counts);
+    c.full_sweep(&counts);
+    let mut last = c.log_posterior();
+    for _ in 0..4 {
+        c.full_sweep(&counts);
+        let now = c.log_posterior();
+        assert!(now >= last - 1e-6, "sweep {last} -> {now}");
+        c.merge_pass();
+        let merged = c.log_posterior();
+        assert!(merged >= now - 1e-6, "merge {now} -> {merged}");
+        c.split_pass(&counts);
+        last = c.log_posterior();
+        assert!(last >= merged - 1e-6, "split {merged} -> {last}");
+    }
+}
+
+fn run(kind: LearnerKind, seed: u64, steps: usize) -> agents::experiment::RunTrace {
+    let cfg = RunConfig {
+        steps,
+        eval_every: 500,
+        epsilon_model: 0.2,
+        epsilon_policy: 0.1,
+        params: LearnerParams {
+            m: 46.0,
+            n_types: 3,
+            seed,
+            vi: ValueIteration {
+                tolerance: 1e-4,
+                max_sweeps: 10_000,
+            },
+        },
+    };
+    let grid = GridConfig {
+        seed,
+        ..GridConfig::default()
+    };
+    run_grid(kind, grid, &cfg, &|_| {}).unwrap()
+}
+
+#[test]
+fn auto_is_deterministic_for_a_seed_and_learns_the_model_faster_than_rmax() {
+    let a = run(LearnerKind::ScRmaxAuto, 4, 8000);
+    let b = run(LearnerKind::ScRmaxAuto, 4, 8000);
+    assert_eq!(a, b);
+    assert_eq!(a.final_n_types, 3);
+    let rmax = run(LearnerKind::Rmax, 4, 8000);
+    let (auto_err, rmax_err) = (
+        a.model_error.last().unwrap(),
+        rmax.model_error.last().unwrap(),
+    );
+    assert!(
+        *auto_err < 0.5 * rmax_err,
+        "auto {auto_err} rmax {rmax_err}"
+    );
+    assert!(a.type_stability.mean_ari > 0.99, "{:?}", a.type_stability);
+}
+
+#[test]
+fn clusters_parse_and_pick_the_learner() {
+    assert_eq!("auto".parse::<Clusters>(), Ok(Clusters::Auto));
+    assert_eq!("5".parse::<Clusters>(), Ok(Clusters::Fixed(5)));
+    assert!("0".parse::<Clusters>().is_err());
+    assert!("many".parse::<Clusters>().is_err());
+    assert_eq!(Clusters::Auto.to_string(), "auto");
+    let params = LearnerParams {
+        m: 10.0,
+        n_types: 3,
+        seed: 0,
+        vi: ValueIteration::default(),
+    };
+    let (kind, p) = Clusters::Fixed(7).sc_rmax(params);
+    assert_eq!((kind, p.n_types), (LearnerKind::ScRmax, 7));
+    let (kind, _) = Clusters::Auto.sc_rmax(params);
+    assert_eq!(kind, LearnerKind::ScRmaxAuto);
+    assert_eq!(
+        "sc_rmax_auto".parse::<LearnerKind>(),
+        Ok(LearnerKind::ScRmaxAuto)
+    );
+    assert_eq!(LearnerKind::ScRmaxAuto.name(), "sc_rmax_auto");
+    let grid = GridWorld::new(GridConfig::default()).unwrap();
+    let mut l = AnyLearner::new(kind, grid.spec(), &params, None).unwrap();
+    assert_eq!(l.name(), "sc_rmax_auto");
+    // Bad input is an error and leaves the counts alone.
+    let good = Transition {
+        state: 3,
+        action: 1,
+        outcome: 2,
+        reward: 0.0,
+    };
+    l.observe(&good, 1.0).unwrap();
+    let before = l.counts().clone();
+    assert!(l.observe(&Transition { state: 256, ..good }, 1.0).is_err());
+    assert!(l.observe(&Transition { outcome: 5, ..good }, 1.0).is_err());
+    assert!(l.observe(&good, f64::NAN).is_err());
+    assert!(l
+        .replace_counts(CountTable::new(RamSpec {
+            n_states: 3,
+            n_actions: 4,
+            n_outcomes: 5
+        }))
+        .is_err());
+    assert_eq!(l.counts(), &before);
+    // It survives a checkpoint round trip through serde.
+    l.update();
+    let json = serde_json::to_string(&l).unwrap();
+    let back: AnyLearner = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, l);
+}
+
+/// One step of the property test: which operation, on which states.
+#[derive(Debug, Clone)]
+enum Op {
+    /// Adds samples of a law to a state.
+    Observe {
+        state: usize,
+        law: usize,
+        n: usize,
+    },
+    /// Wipes a state's data (a re-merge that dropped it).
+    Forget {
+        state: usize,
+    },
+    /// Reassigns a subset of states.
+    Sweep {
+        states: Vec<usize>,
+    },
+    FullSweep,
+    Merge,
+    Split,
+}
+
+const SMALL: RamSpec = RamSpec {
+    n_states: 12,
+    n_actions: 2,
+    n_outcomes: 3,
+};
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        (0..12usize, 0..3usize, 1..20usize).prop_map(|(state, law, n)| Op::Observe {
+            state,
+            law,
+            n
+        }),
+        (0..12usize).prop_map(|state| Op::Forget { state }),
+        proptest::collection::vec(0..12usize, 0..12).prop_map(|states| Op::Sweep { states }),
+        Just(Op::FullSweep),
+        Just(Op::Merge),
+        Just(Op::Split),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(96))]
+
+    /// No sequence of moves leaves an empty type, a type whose pooled counts disagree with its
+    /// members, or a state referencing a type that does not exist.
+    #[test]
+    fn no_move_leaves_an_empty_type_referenced(
+        ops in proptest::collection::vec(op(), 1..40),
+        alpha in 0.05f64..5.0,
+        beta in 0.05f64..2.0,
+        seed in 0u64..1000,
+    ) {
+        const LAWS: [[f64; 3]; 3] = [[0.8, 0.1, 0.1], [0.1, 0.8, 0.1], [0.3, 0.3, 0.4]];
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut counts = CountTable::new(SMALL);
+        let mut c = CrpClustering::new(SMALL, CrpConfig { concentration: alpha, prior_strength: beta });
+        for op in ops {
+            match op {
+                Op::Observe { state, law, n } => {
+                    let laws: Vec<f64> = [LAWS[law], LAWS[(law + 1) % 3]].concat();
+                    add_samples(&mut counts, state, &laws, n, &mut rng);
+                    c.repool(&counts);
+                }
+                Op::Forget { state } => {
+                    let mut n = counts.as_slice().to_vec();
+                    n[state * 6..(state + 1) * 6].fill(0.0);
+                    counts = CountTable::from_vec(SMALL, n).unwrap();
+                    c.repool(&counts);
+                }
+                Op::Sweep { states } => { c.sweep(&counts, &states); }
+                Op::FullSweep => { c.full_sweep(&counts); }
+                Op::Merge => { c.merge_pass(); }
+                Op::Split => { c.split_pass(&counts); }
+            }
+            prop_assert_eq!(c.check(&counts), Ok(()));
+            let k = c.n_types();
+            for (s, &z) in c.assignment().iter().enumerate() {
+                let has_data = (0..2).any(|a| counts.visits(s, a) > 0.0);
+                if z == UNASSIGNED {
+                    prop_assert_eq!(c.confidence(s), 0.0);
+                } else {
+                    prop_assert!((z as usize) < k);
+                    prop_assert!(has_data, "state {} without data holds type {}", s, z);
+                    prop_assert!((0.0..=1.0 + 1e-12).contains(&c.confidence(s)));
+                }
+            }
+            prop_assert!(c.sizes().iter().all(|&n| n > 0));
+        }
+    }
+}

@@ -1,0 +1,101 @@
+//! `snakectl`: run and inspect a snake-rl fleet.
+
+use clap::{Parser, Subcommand};
+use deploy::up::UpArgs;
+use keyexprs::ZenohArgs;
+use learner::LearnerArgs;
+use sim::worker::WorkerArgs;
+use std::time::Duration;
+
+/// Run and inspect a snake-rl fleet over Zenoh.
+#[derive(Parser)]
+#[command(name = "snakectl", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Start a router, the learner and N sim workers on this machine; show progress.
+    Up(UpArgs),
+    /// Watch something as it changes.
+    Watch {
+        #[command(subcommand)]
+        what: Watch,
+    },
+    /// List the live nodes of the fleet (from liveliness tokens).
+    Status {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// How long to collect answers (ms).
+        #[arg(long, default_value_t = 1000)]
+        timeout_ms: u64,
+    },
+    /// Run a Zenoh router (default endpoint tcp/127.0.0.1:7447).
+    Router {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+    },
+    /// Run the learner in the foreground (the same as the `learner` binary).
+    Learner(LearnerArgs),
+    /// Run a sim worker in the foreground (the same as the `sim-worker` binary).
+    SimWorker(WorkerArgs),
+    /// Record every transition batch and policy of a fleet to a .snakelog file.
+    Record(deploy::record::RecordArgs),
+    /// Feed a .snakelog recording into a learner (directly, or by publishing it).
+    Replay(deploy::replay::ReplayArgs),
+}
+
+#[derive(Subcommand)]
+enum Watch {
+    /// Print each policy version as it arrives.
+    Policy {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// Exit after this many versions.
+        #[arg(long)]
+        count: Option<u64>,
+        /// One JSON object per line.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Up(args) => deploy::up::run(args).await.map(drop),
+        Command::Watch {
+            what: Watch::Policy { zenoh, count, json },
+        } => deploy::watch::run(&zenoh, count, json).await,
+        Command::Status { zenoh, timeout_ms } => {
+            deploy::status::run(&zenoh, Duration::from_millis(timeout_ms)).await
+        }
+        Command::Router { zenoh } => deploy::router::run(&zenoh).await,
+        Command::Learner(args) => {
+            let s = learner::run(args).await?;
+            println!("{}", serde_json::to_string(&s)?);
+            Ok(())
+        }
+        Command::SimWorker(args) => {
+            let s = sim::worker::run(args).await?;
+            println!("{}", serde_json::to_string(&s)?);
+            Ok(())
+        }
+        Command::Record(args) => print_json(&deploy::record::run(&args).await?),
+        Command::Replay(args) => print_json(&deploy::replay::run(&args).await?),
+    }
+}
+
+/// Prints a command's summary as one JSON line on stdout.
+fn print_json(summary: &impl serde::Serialize) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(summary)?);
+    Ok(())
+}

@@ -1,0 +1,43 @@
+//! `snakectl status`: the live nodes of a fleet, from their liveliness tokens.
+
+use keyexprs::{FleetKeys, Role, ZenohArgs};
+use std::time::Duration;
+
+/// Queries `alive/**` and returns the live `(role, id)` pairs, sorted.
+pub async fn live_nodes(
+    session: &zenoh::Session,
+    keys: &FleetKeys,
+    timeout: Duration,
+) -> anyhow::Result<Vec<(Role, String)>> {
+    let replies = session
+        .liveliness()
+        .get(keys.all_alive())
+        .timeout(timeout)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    let mut out = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            if let Some((role, id)) = FleetKeys::role_and_id(sample.key_expr().as_str()) {
+                out.push((role, id.to_owned()));
+            }
+        }
+    }
+    out.sort_by(|a, b| (a.0.as_str(), &a.1).cmp(&(b.0.as_str(), &b.1)));
+    out.dedup();
+    Ok(out)
+}
+
+/// Prints the live nodes, one `role id` per line.
+pub async fn run(args: &ZenohArgs, timeout: Duration) -> anyhow::Result<()> {
+    let keys = FleetKeys::new(&args.fleet)?;
+    let session = args.open().await.map_err(anyhow::Error::from_boxed)?;
+    // Give the session a moment to reach the peers before asking.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let nodes = live_nodes(&session, &keys, timeout).await?;
+    println!("fleet {}: {} live node(s)", keys.fleet(), nodes.len());
+    for (role, id) in nodes {
+        println!("{:<8} {id}", role.as_str());
+    }
+    session.close().await.map_err(anyhow::Error::from_boxed)
+}

@@ -1,0 +1,77 @@
+//! `snakectl watch policy`: prints each policy version as it arrives (the latest one first,
+//! from `policy/latest`, then every publication on `policy`).
+
+use keyexprs::{decode, FleetKeys, Policy, ZenohArgs};
+use std::time::Duration;
+use tokio::sync::mpsc;
+
+/// One line about a policy: human-readable, or its JSON view without the per-state vectors.
+pub fn describe(p: &Policy, json: bool) -> String {
+    if json {
+        serde_json::json!({
+            "version": p.version,
+            "agent": p.agent,
+            "known_fraction": p.known_fraction(),
+            "n_types": p.n_types,
+            "sim_transitions": p.sim_transitions,
+            "real_transitions": p.real_transitions,
+        })
+        .to_string()
+    } else {
+        format!(
+            "policy v{:<6} {:<16} known {:5.1}%  types {}  sim {}  real {}",
+            p.version,
+            p.agent,
+            100.0 * p.known_fraction(),
+            p.n_types,
+            p.sim_transitions,
+            p.real_transitions
+        )
+    }
+}
+
+/// Prints policies until `count` were printed (if given) or SIGINT/SIGTERM.
+pub async fn run(args: &ZenohArgs, count: Option<u64>, json: bool) -> anyhow::Result<()> {
+    let keys = FleetKeys::new(&args.fleet)?;
+    let session = args.open().await.map_err(anyhow::Error::from_boxed)?;
+    let (tx, mut rx) = mpsc::unbounded_channel::<Vec<u8>>();
+    let sub_tx = tx.clone();
+    let _sub = session
+        .declare_subscriber(keys.policy())
+        .callback(move |s| {
+            let _ = sub_tx.send(s.payload().to_bytes().into_owned());
+        })
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    let replies = session
+        .get(keys.policy_latest())
+        .timeout(Duration::from_secs(2))
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    tokio::spawn(async move {
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(s) = reply.result() {
+                let _ = tx.send(s.payload().to_bytes().into_owned());
+            }
+        }
+    });
+    let stop = sim::worker::wait_for_stop(None);
+    tokio::pin!(stop);
+    let (mut printed, mut newest) = (0u64, 0u64);
+    while count.is_none_or(|c| printed < c) {
+        let bytes = tokio::select! {
+            b = rx.recv() => match b { Some(b) => b, None => break },
+            _ = &mut stop => break,
+        };
+        match decode::<Policy>(&bytes) {
+            Ok(p) if p.version > newest => {
+                newest = p.version;
+                printed += 1;
+                println!("{}", describe(&p, json));
+            }
+            Ok(_) => {}
+            Err(e) => tracing::warn!("undecodable policy: {e}"),
+        }
+    }
+    session.close().await.map_err(anyhow::Error::from_boxed)
+}

@@ -1,0 +1,197 @@
+//! Shared harness of the operations tests: a router session on a free loopback port, real
+//! `snakectl` child processes (killed on drop), bounded waits.
+
+#![allow(dead_code)] // each test binary uses part of the harness
+
+use deploy::children::{free_port, ChildProc};
+use keyexprs::{decode, FleetKeys, Mode, Policy, Role, ZenohArgs};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The snakectl binary under test.
+pub fn snakectl() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_snakectl"))
+}
+
+/// A router session and a temp dir for the children's output.
+pub struct Cluster {
+    pub endpoint: String,
+    pub fleet: String,
+    pub keys: FleetKeys,
+    pub session: zenoh::Session,
+    pub dir: PathBuf,
+}
+
+impl Cluster {
+    /// A router in the test process on a free port.
+    pub async fn new(fleet: &str) -> Cluster {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
+        let args = ZenohArgs {
+            fleet: fleet.into(),
+            listen: vec![endpoint.clone()],
+            mode: Some(Mode::Router),
+            ..ZenohArgs::default()
+        };
+        let session = args.open().await.unwrap();
+        Cluster::around(fleet, endpoint, session)
+    }
+
+    /// A harness around an existing session that reaches `endpoint`.
+    pub fn around(fleet: &str, endpoint: String, session: zenoh::Session) -> Cluster {
+        let dir = std::env::temp_dir().join(format!("ops-{fleet}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Cluster {
+            endpoint,
+            fleet: fleet.into(),
+            keys: FleetKeys::new(fleet).unwrap(),
+            session,
+            dir,
+        }
+    }
+
+    /// `snakectl <cmd...> --fleet F --connect E --mode client <extra...>`.
+    pub fn spawn(&self, name: &str, cmd: &[&str], extra: &[&str]) -> ChildProc {
+        let mut args: Vec<String> = cmd.iter().map(|s| s.to_string()).collect();
+        args.extend(
+            [
+                "--fleet",
+                &self.fleet,
+                "--connect",
+                &self.endpoint,
+                "--mode",
+                "client",
+            ]
+            .map(String::from),
+        );
+        args.extend(extra.iter().map(|s| s.to_string()));
+        ChildProc::spawn(name, snakectl(), &args, &self.dir).unwrap()
+    }
+
+    /// A learner with fast cadences.
+    pub fn learner(&self, name: &str, extra: &[&str]) -> ChildProc {
+        let mut a = vec![
+            "--id",
+            name,
+            "--publish-interval-ms",
+            "100",
+            "--ack-interval-ms",
+            "200",
+            "--stats-interval-ms",
+            "200",
+        ];
+        a.extend_from_slice(extra);
+        self.spawn(name, &["learner"], &a)
+    }
+
+    /// A sim worker on the grid.
+    pub fn worker(&self, id: &str, seed: u64, rate: &str, extra: &[&str]) -> ChildProc {
+        let seed = seed.to_string();
+        let mut a = vec![
+            "--id",
+            id,
+            "--seed",
+            &seed,
+            "--rate",
+            rate,
+            "--envs",
+            "4",
+            "--stats-interval-ms",
+            "200",
+            "--resend-after-ms",
+            "1000",
+        ];
+        a.extend_from_slice(extra);
+        self.spawn(id, &["sim-worker"], &a)
+    }
+
+    /// Waits (bounded) until `alive/<role>/<id>` is visible.
+    pub async fn wait_alive(&self, role: Role, id: &str, limit: Duration) {
+        let key = self.keys.alive(role, id).unwrap();
+        let deadline = Instant::now() + limit;
+        loop {
+            let replies = self
+                .session
+                .liveliness()
+                .get(&key)
+                .timeout(Duration::from_millis(300))
+                .await
+                .unwrap();
+            while let Ok(r) = replies.recv_async().await {
+                if r.result().is_ok() {
+                    return;
+                }
+            }
+            assert!(Instant::now() < deadline, "{key} never appeared");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    /// The newest policy answering `policy/latest`.
+    pub async fn latest_policy(&self) -> Option<Policy> {
+        let replies = self
+            .session
+            .get(self.keys.policy_latest())
+            .timeout(Duration::from_millis(500))
+            .await
+            .ok()?;
+        let mut best: Option<Policy> = None;
+        while let Ok(r) = replies.recv_async().await {
+            if let Ok(s) = r.result() {
+                if let Ok(p) = decode::<Policy>(&s.payload().to_bytes()) {
+                    if best.as_ref().is_none_or(|b| p.version > b.version) {
+                        best = Some(p);
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    /// Polls the latest policy until `ok` holds, for at most `limit`.
+    pub async fn wait_policy(&self, limit: Duration, ok: impl Fn(&Policy) -> bool) -> Policy {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Some(p) = self.latest_policy().await.filter(|p| ok(p)) {
+                return p;
+            }
+            assert!(Instant::now() < deadline, "timed out waiting for a policy");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    /// SIGTERMs `child`, waits (bounded) for a clean exit and returns its summary line.
+    pub fn summary(&self, child: &mut ChildProc) -> serde_json::Value {
+        child.terminate();
+        self.finished(child, Duration::from_secs(15))
+    }
+
+    /// Waits (bounded) for `child` to exit successfully and returns its summary line.
+    pub fn finished(&self, child: &mut ChildProc, limit: Duration) -> serde_json::Value {
+        let status = child.wait_or_kill(limit);
+        let log = std::fs::read_to_string(self.dir.join(format!("{}.log", child.name)))
+            .unwrap_or_default();
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "{} did not exit cleanly ({status:?}): {log}",
+            child.name
+        );
+        self.last_summary(&child.name)
+            .unwrap_or_else(|| panic!("no summary from {}", child.name))
+    }
+
+    /// The last `"event":"summary"` line in `<name>.out`.
+    pub fn last_summary(&self, name: &str) -> Option<serde_json::Value> {
+        let text = std::fs::read_to_string(self.dir.join(format!("{name}.out"))).ok()?;
+        text.lines().rev().find_map(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .filter(|v| v["event"] == "summary")
+        })
+    }
+
+    /// The path of `name` in the test dir, as a string.
+    pub fn path(&self, name: &str) -> String {
+        self.dir.join(name).display().to_string()
+    }
+}

@@ -1,0 +1,185 @@
+//! The robot's part of the wire contract: the e-stop command, the pose fed by external
+//! localisation, and the robot bridge's stats.
+//!
+//! ```text
+//! snake/<fleet>/v1/cmd/estop          EStop (JSON): engage or release the fleet's e-stop
+//! snake/<fleet>/v1/pose/<robot>       PoseMsg (JSON): the robot's pose from localisation
+//! snake/<fleet>/v1/stats/robot/<id>   BridgeStats (JSON)
+//! ```
+//!
+//! Both inputs are JSON so that a motion-capture relay or an operator's script in any
+//! language can send them (`{"schema_version":1,"engage":true,"reason":"operator"}`).
+
+use crate::keys::{check_segment, BadName, FleetKeys, KEY_VERSION, ROOT};
+use crate::stats::WorkerStats;
+use serde::{Deserialize, Serialize};
+
+/// Encoding string of [`EStop`] payloads.
+pub const ESTOP_ENCODING: &str = "application/json;snake-rl/EStop/v1";
+/// Encoding string of [`PoseMsg`] payloads.
+pub const POSE_ENCODING: &str = "application/json;snake-rl/Pose/v1";
+
+impl FleetKeys {
+    /// `snake/<fleet>/v1/cmd/estop`.
+    pub fn estop(&self) -> String {
+        format!("{ROOT}/{}/{KEY_VERSION}/cmd/estop", self.fleet())
+    }
+
+    /// `snake/<fleet>/v1/pose/<robot>`.
+    pub fn pose(&self, robot: &str) -> Result<String, BadName> {
+        check_segment("robot id", robot)?;
+        Ok(format!(
+            "{ROOT}/{}/{KEY_VERSION}/pose/{robot}",
+            self.fleet()
+        ))
+    }
+}
+
+/// An e-stop command for every robot of the fleet.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EStop {
+    /// The wire schema version ([`crate::SCHEMA_VERSION`]).
+    pub schema_version: u16,
+    /// `true` engages the e-stop (vent every chamber); `false` releases a remote e-stop.
+    pub engage: bool,
+    /// Who or what sent it, for the log.
+    #[serde(default)]
+    pub reason: String,
+}
+
+/// A planar pose from external localisation, in the arena frame of the sim config
+/// (origin at the lower-left corner of the cell grid, metres and radians from +x).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseMsg {
+    /// The wire schema version ([`crate::SCHEMA_VERSION`]).
+    pub schema_version: u16,
+    /// Centre of mass x, m.
+    pub x: f64,
+    /// Centre of mass y, m.
+    pub y: f64,
+    /// Heading (tail-to-head chord), rad.
+    pub theta: f64,
+}
+
+impl PoseMsg {
+    /// Whether every number is finite.
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.theta.is_finite()
+    }
+}
+
+/// Why the bridge is not acting, or `Acting`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafetyState {
+    /// Running primitives on the policy.
+    Acting,
+    /// E-stop from the `cmd/estop` key (latched until released there).
+    EstopRemote,
+    /// E-stop from a local signal (SIGUSR1, released by SIGUSR2) or the e-stop file.
+    EstopLocal,
+    /// No policy received yet.
+    NoPolicy,
+    /// The policy is older than the configured age.
+    StalePolicy,
+    /// The pose is older than the configured timeout.
+    LostPose,
+    /// The journal is at its disk bound: no new sample is taken until acks free space.
+    JournalFull,
+    /// A goal was reached and the hardware cannot put itself back: waiting for the pose to
+    /// leave the terminal cell.
+    AwaitingReset,
+    /// The hardware reported an error.
+    HardwareFault,
+    /// Shutting down.
+    Stopped,
+}
+
+/// Control-loop period statistics over the recent window, microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct JitterStats {
+    /// The nominal period, us.
+    pub period_us: f64,
+    /// Periods in the window.
+    pub samples: u64,
+    /// Median of |period - nominal|, us.
+    pub p50_us: f64,
+    /// 99th percentile of |period - nominal|, us.
+    pub p99_us: f64,
+    /// Largest |period - nominal|, us.
+    pub max_us: f64,
+    /// Ticks that started more than a whole period late (skipped ticks), since start.
+    pub overruns: u64,
+}
+
+/// The on-disk journal of real transitions.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct JournalStats {
+    /// Bytes on disk.
+    pub bytes: u64,
+    /// The bound, bytes.
+    pub max_bytes: u64,
+    /// Batches held (not yet acknowledged).
+    pub unacked_batches: u64,
+    /// Transitions held (not yet acknowledged).
+    pub unacked_transitions: u64,
+    /// Batches recovered from disk at start.
+    pub recovered_batches: u64,
+    /// Bytes of torn or corrupt tails cut off at start.
+    pub torn_bytes: u64,
+    /// Times the bound stopped the robot from taking a new sample.
+    pub full_stops: u64,
+}
+
+/// The robot bridge's stats on `stats/robot/<id>`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BridgeStats {
+    /// The counters it shares with a sim worker.
+    #[serde(flatten)]
+    pub worker: WorkerStats,
+    /// The hardware backend (`virtual`, `rpi`).
+    pub hardware: String,
+    /// The current safety state.
+    pub safety: SafetyState,
+    /// Safe stops entered since start (transitions from `Acting` to any other state).
+    pub safe_stops: u64,
+    /// E-stops engaged since start.
+    pub estops: u64,
+    /// Primitives cut short by a safe stop (no transition is made of them).
+    pub aborted_primitives: u64,
+    /// Age of the held policy, s (-1: none).
+    pub policy_age_s: f64,
+    /// Age of the last pose, s (-1: none).
+    pub pose_age_s: f64,
+    /// The largest duty cycle commanded since start, in `[0, max_duty]`.
+    pub max_duty_commanded: f64,
+    /// Control-loop period jitter.
+    pub jitter: JitterStats,
+    /// The journal.
+    pub journal: JournalStats,
+    /// Malformed or out-of-range e-stop, pose, ack and policy payloads ignored.
+    pub bad_inputs: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robot_keys_follow_the_contract() {
+        let k = FleetKeys::new("lab").unwrap();
+        assert_eq!(k.estop(), "snake/lab/v1/cmd/estop");
+        assert_eq!(k.pose("pi-1").unwrap(), "snake/lab/v1/pose/pi-1");
+        assert!(k.pose("a/b").is_err());
+    }
+
+    #[test]
+    fn estop_json_is_what_a_script_sends() {
+        let e: EStop =
+            serde_json::from_str(r#"{"schema_version":1,"engage":true,"reason":"op"}"#).unwrap();
+        assert!(e.engage);
+        let p: PoseMsg =
+            serde_json::from_str(r#"{"schema_version":1,"x":1.0,"y":2.0,"theta":0.5}"#).unwrap();
+        assert!(p.is_finite());
+    }
+}

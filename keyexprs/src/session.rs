@@ -1,0 +1,158 @@
+//! The Zenoh options every snake-rl binary takes, and the one place a session is opened.
+//!
+//! Without a config file a session is built explicitly: multicast scouting off, the given
+//! `--listen` endpoints only (none by default, so nothing binds `[::]`), the given
+//! `--connect` endpoints, reconnection retried every 250 ms to 1 s. With `--zenoh-config`
+//! the file is the base and the flags given as well override it.
+
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+use zenoh::{Config, Session};
+
+/// How a node joins the Zenoh network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Mode {
+    /// Talks to other peers and routers directly (the default).
+    Peer,
+    /// Talks only through one router.
+    Client,
+    /// Routes for others (`snakectl router`, `snakectl up`).
+    Router,
+}
+
+impl Mode {
+    fn as_str(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Client => "client",
+            Mode::Router => "router",
+        }
+    }
+}
+
+/// The shared Zenoh command-line options.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ZenohArgs {
+    /// Fleet name: the `<fleet>` segment of every key (`snake/<fleet>/v1/...`).
+    #[arg(long, default_value = "default", env = "SNAKE_FLEET")]
+    pub fleet: String,
+    /// Endpoint to connect to, e.g. `tcp/127.0.0.1:7447` (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. `tcp/127.0.0.1:7447` (repeatable; default: none).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh mode [default: peer, or the config file's].
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// A Zenoh JSON5 config file (see deploy/zenoh-*.json5); the flags above override it.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl ZenohArgs {
+    /// Arguments that connect to `endpoint` in peer mode, for a node started by a tool.
+    pub fn connecting_to(fleet: &str, endpoint: &str) -> Self {
+        ZenohArgs {
+            fleet: fleet.to_owned(),
+            connect: vec![endpoint.to_owned()],
+            ..ZenohArgs::default()
+        }
+    }
+
+    /// These options as command-line arguments, to hand to a child process.
+    pub fn to_cli(&self) -> Vec<String> {
+        let mut out = vec!["--fleet".to_owned(), self.fleet.clone()];
+        for e in &self.connect {
+            out.extend(["--connect".to_owned(), e.clone()]);
+        }
+        for e in &self.listen {
+            out.extend(["--listen".to_owned(), e.clone()]);
+        }
+        if let Some(m) = self.mode {
+            out.extend(["--mode".to_owned(), m.as_str().to_owned()]);
+        }
+        if let Some(p) = &self.zenoh_config {
+            out.extend(["--zenoh-config".to_owned(), p.display().to_string()]);
+        }
+        out
+    }
+
+    /// The Zenoh config these options describe.
+    pub fn config(&self) -> zenoh::Result<Config> {
+        let mut c = match &self.zenoh_config {
+            Some(path) => Config::from_file(path)?,
+            None => {
+                let mut c = Config::default();
+                c.insert_json5("scouting/multicast/enabled", "false")?;
+                c.insert_json5("listen/endpoints", "[]")?;
+                c.insert_json5(
+                    "connect/retry",
+                    "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}",
+                )?;
+                c.insert_json5("mode", "\"peer\"")?;
+                c
+            }
+        };
+        if let Some(m) = self.mode {
+            c.insert_json5("mode", &format!("{:?}", m.as_str()))?;
+        }
+        if !self.listen.is_empty() {
+            c.insert_json5("listen/endpoints", &json_list(&self.listen))?;
+        }
+        if !self.connect.is_empty() {
+            c.insert_json5("connect/endpoints", &json_list(&self.connect))?;
+        }
+        Ok(c)
+    }
+
+    /// Opens the session.
+    pub async fn open(&self) -> zenoh::Result<Session> {
+        zenoh::open(self.config()?).await
+    }
+}
+
+fn json_list(items: &[String]) -> String {
+    let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_reach_the_config() {
+        let args = ZenohArgs {
+            fleet: "f".into(),
+            connect: vec!["tcp/127.0.0.1:7001".into()],
+            listen: vec!["tcp/127.0.0.1:7002".into()],
+            mode: Some(Mode::Client),
+            zenoh_config: None,
+        };
+        let c = args.config().unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(
+            c.get_json("connect/endpoints").unwrap(),
+            "[\"tcp/127.0.0.1:7001\"]"
+        );
+        assert_eq!(
+            c.get_json("listen/endpoints").unwrap(),
+            "[\"tcp/127.0.0.1:7002\"]"
+        );
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(
+            args.to_cli(),
+            [
+                "--fleet",
+                "f",
+                "--connect",
+                "tcp/127.0.0.1:7001",
+                "--listen",
+                "tcp/127.0.0.1:7002",
+                "--mode",
+                "client"
+            ]
+        );
+    }
+}

@@ -1,0 +1,26 @@
+//! `learner`: folds every worker's transitions into one model and publishes its policy.
+
+use clap::Parser;
+use learner::{run, LearnerArgs};
+
+/// Ingests transitions over Zenoh, runs SC-Rmax (or Rmax, or the oracle), publishes
+/// versioned policies, answers policy/latest, checkpoints and resumes.
+#[derive(Parser)]
+#[command(name = "learner", version, about)]
+struct Cli {
+    #[command(flatten)]
+    learner: LearnerArgs,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let summary = run(Cli::parse().learner).await?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}

@@ -1,0 +1,99 @@
+//! The learner's checkpoint: the ingest state (both count tables, the de-duplication
+//! ledgers, the counters), the last published policy version and the agent. Written
+//! atomically: a temp file beside the target, fsync, rename, fsync of the directory.
+
+use crate::ingest::IngestState;
+use agents::AnyLearner;
+use serde::{Deserialize, Serialize};
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::Path;
+
+/// Bumped whenever the layout below changes.
+pub const CHECKPOINT_FORMAT: u32 = 1;
+
+/// What a restarted learner resumes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// [`CHECKPOINT_FORMAT`].
+    pub format: u32,
+    /// The fleet it belongs to.
+    pub fleet: String,
+    /// The env-spec hash of the model.
+    pub env_hash: u64,
+    /// The last published policy version: the next one is `version + 1`.
+    pub version: u64,
+    /// The counts and ledgers.
+    pub ingest: IngestState,
+    /// The agent as of the last published policy, if one was.
+    pub agent: Option<AnyLearner>,
+}
+
+impl Checkpoint {
+    /// Writes the checkpoint atomically to `path`.
+    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        let bytes = postcard::to_allocvec(self)?;
+        let tmp = path.with_extension("tmp");
+        {
+            let mut f = File::create(&tmp)?;
+            f.write_all(&bytes)?;
+            f.sync_all()?;
+        }
+        fs::rename(&tmp, path)?;
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            File::open(dir)?.sync_all()?;
+        }
+        Ok(())
+    }
+
+    /// Reads a checkpoint, or `None` when there is no file at `path`.
+    pub fn load(path: &Path) -> anyhow::Result<Option<Checkpoint>> {
+        let bytes = match fs::read(path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e.into()),
+        };
+        let c: Checkpoint = postcard::from_bytes(&bytes)
+            .map_err(|e| anyhow::anyhow!("checkpoint {} unreadable: {e}", path.display()))?;
+        anyhow::ensure!(
+            c.format == CHECKPOINT_FORMAT,
+            "checkpoint {} has format {}, this learner reads {CHECKPOINT_FORMAT}",
+            path.display(),
+            c.format
+        );
+        Ok(Some(c))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::RamSpec;
+
+    #[test]
+    fn save_then_load_round_trips_and_leaves_no_temp() {
+        let dir = std::env::temp_dir().join(format!("ckpt-test-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("learner.ckpt");
+        assert!(Checkpoint::load(&path).unwrap().is_none());
+        let c = Checkpoint {
+            format: CHECKPOINT_FORMAT,
+            fleet: "f".into(),
+            env_hash: 3,
+            version: 17,
+            ingest: IngestState::new(RamSpec {
+                n_states: 2,
+                n_actions: 2,
+                n_outcomes: 2,
+            }),
+            agent: None,
+        };
+        c.save(&path).unwrap();
+        c.save(&path).unwrap();
+        assert_eq!(Checkpoint::load(&path).unwrap(), Some(c));
+        assert!(!path.with_extension("tmp").exists());
+        fs::write(&path, b"junk").unwrap();
+        assert!(Checkpoint::load(&path).is_err());
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,116 @@
+//! De-duplication and acknowledgement state of one worker run: which sequence numbers have
+//! been folded into the counts.
+//!
+//! Every `seq < next_seq` is settled (folded, or given up by the worker below its
+//! `low_water`); `ahead` holds the folded ones above the first gap. A batch is a duplicate
+//! exactly when its `seq` is settled or in `ahead`.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
+
+/// How far past the first gap a run may get before batches are refused: bounds `ahead`.
+pub const MAX_AHEAD: u64 = 1 << 16;
+
+/// The state of one `(worker, run id)`.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunLedger {
+    next_seq: u64,
+    ahead: BTreeSet<u64>,
+    transitions: u64,
+}
+
+/// Whether a batch may be folded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    /// New: fold it, then [`RunLedger::record`] it.
+    New,
+    /// Already folded (or given up): drop it.
+    Duplicate,
+    /// So far past the first gap that it would grow the ledger without bound.
+    TooFarAhead,
+}
+
+impl RunLedger {
+    /// Decides on batch `seq` of a sender whose `low_water` is as given. Does not change state.
+    pub fn admit(&self, seq: u64, low_water: u64) -> Admission {
+        let floor = self.next_seq.max(low_water);
+        if seq < floor || self.ahead.contains(&seq) {
+            Admission::Duplicate
+        } else if seq - floor >= MAX_AHEAD {
+            Admission::TooFarAhead
+        } else {
+            Admission::New
+        }
+    }
+
+    /// Records batch `seq` (admitted as [`Admission::New`]) with `n` transitions.
+    pub fn record(&mut self, seq: u64, low_water: u64, n: u64) {
+        self.transitions += n;
+        if low_water > self.next_seq {
+            self.next_seq = low_water;
+            self.ahead = self.ahead.split_off(&low_water);
+        }
+        if seq == self.next_seq {
+            self.next_seq += 1;
+            while self.ahead.remove(&self.next_seq) {
+                self.next_seq += 1;
+            }
+        } else {
+            self.ahead.insert(seq);
+        }
+    }
+
+    /// The highest sequence number below which everything is settled, if any.
+    pub fn highest_contiguous(&self) -> Option<u64> {
+        self.next_seq.checked_sub(1)
+    }
+
+    /// Transitions of this run folded so far.
+    pub fn transitions(&self) -> u64 {
+        self.transitions
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn in_order_out_of_order_and_duplicates() {
+        let mut l = RunLedger::default();
+        assert_eq!(l.highest_contiguous(), None);
+        for seq in [0, 1, 3, 4] {
+            assert_eq!(l.admit(seq, 0), Admission::New);
+            l.record(seq, 0, 10);
+        }
+        assert_eq!(l.highest_contiguous(), Some(1));
+        for seq in [0, 1, 3, 4] {
+            assert_eq!(l.admit(seq, 0), Admission::Duplicate);
+        }
+        l.record(2, 0, 10);
+        assert_eq!(l.highest_contiguous(), Some(4));
+        assert_eq!(l.transitions(), 50);
+    }
+
+    #[test]
+    fn low_water_closes_gaps_the_sender_gave_up() {
+        let mut l = RunLedger::default();
+        l.record(0, 0, 1);
+        l.record(5, 0, 1);
+        l.record(7, 0, 1);
+        assert_eq!(l.highest_contiguous(), Some(0));
+        assert_eq!(l.admit(3, 4), Admission::Duplicate);
+        assert_eq!(l.admit(6, 4), Admission::New);
+        l.record(6, 4, 1);
+        assert_eq!(l.highest_contiguous(), Some(3));
+        l.record(4, 4, 1);
+        assert_eq!(l.highest_contiguous(), Some(7));
+    }
+
+    #[test]
+    fn a_far_jump_is_refused() {
+        let l = RunLedger::default();
+        assert_eq!(l.admit(MAX_AHEAD, 0), Admission::TooFarAhead);
+        assert_eq!(l.admit(MAX_AHEAD, 1), Admission::New);
+    }
+}

@@ -1,0 +1,245 @@
+//! `bench-bridge`: the bridge's figures on this machine, against a real learner on loopback.
+//!
+//! Spawns `learner --env snake` (and a short `sim-worker` for its first policy) from the
+//! bridge's own target directory, runs an in-process bridge on the virtual robot at 60 Hz
+//! real time for `--seconds`, and reports: control-loop period jitter (p50/p99/max of
+//! |period - 16.667 ms|), the bridge process's CPU use (user + system time over wall time,
+//! in % of one core; the bench's own two subscribers are included), and the time from a real
+//! batch leaving the bridge (seen on the wire by this process) to the first published
+//! policy whose `real_transitions` covers it.
+
+use clap::Parser;
+use keyexprs::{decode, FleetKeys, Mode, Policy, Source, TransitionBatch, ZenohArgs};
+use robot_bridge::config::{HardwareConfig, VirtualConfig};
+use robot_bridge::{Bridge, BridgeConfig};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Benchmarks the robot bridge: 60 Hz loop jitter, CPU, transition-to-policy latency.
+#[derive(Parser)]
+#[command(name = "bench-bridge", version, about)]
+struct Cli {
+    /// Seconds of bridge operation measured.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// Write the figures as one JSON object to this file.
+    #[arg(long, value_name = "PATH")]
+    json: Option<PathBuf>,
+}
+
+/// The figures.
+#[derive(Debug, Serialize)]
+struct Figures {
+    seconds: f64,
+    control_hz: f64,
+    ticks: u64,
+    jitter_p50_us: f64,
+    jitter_p99_us: f64,
+    jitter_max_us: f64,
+    overruns: u64,
+    cpu_percent_of_one_core: f64,
+    real_transitions: u64,
+    latency_samples: usize,
+    transition_to_policy_p50_ms: f64,
+    transition_to_policy_max_ms: f64,
+}
+
+/// A child process, killed on drop.
+struct Kid(Child);
+
+impl Drop for Kid {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let p = exe.parent().unwrap_or(Path::new(".")).join(name);
+    anyhow::ensure!(
+        p.exists(),
+        "{} missing: cargo build --release -p learner -p sim",
+        p.display()
+    );
+    Ok(p)
+}
+
+/// User + system CPU seconds of this process (from /proc/self/stat).
+fn cpu_seconds() -> anyhow::Result<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat")?;
+    let after = stat.rsplit_once(')').map(|x| x.1).unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks: f64 = f[11].parse::<f64>()? + f[12].parse::<f64>()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Ok(ticks / hz)
+}
+
+fn pct(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let fleet = "bench";
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let dir = std::env::temp_dir().join(format!("bench-bridge-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)?;
+    // This process is the router (the lab's, on loopback): every node is its client, so it
+    // sees every batch and policy on the wire.
+    let session = ZenohArgs {
+        fleet: fleet.into(),
+        listen: vec![endpoint.clone()],
+        mode: Some(Mode::Router),
+        ..ZenohArgs::default()
+    }
+    .open()
+    .await
+    .map_err(anyhow::Error::from_boxed)?;
+    let _learner = Kid(Command::new(sibling("learner")?)
+        .args(["--fleet", fleet, "--env", "snake", "--connect", &endpoint])
+        .args(["--mode", "client"])
+        .args(["--publish-interval-ms", "50", "--ack-interval-ms", "100"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?);
+    std::thread::sleep(Duration::from_millis(700));
+    let status = Command::new(sibling("sim-worker")?)
+        .args(["--fleet", fleet, "--env", "snake", "--connect", &endpoint])
+        .args([
+            "--envs",
+            "1",
+            "--rate",
+            "30",
+            "--duration",
+            "2",
+            "--id",
+            "w0",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()?;
+    anyhow::ensure!(status.success(), "the warm-up sim worker failed");
+
+    let keys = FleetKeys::new(fleet)?;
+    let sent: Arc<Mutex<Vec<(u64, Instant)>>> = Arc::default();
+    let policies: Arc<Mutex<Vec<(u64, Instant)>>> = Arc::default();
+    let _s1 = {
+        let sent = sent.clone();
+        let total = Arc::new(Mutex::new(0u64));
+        session
+            .declare_subscriber(keys.transitions(Source::Real, "pi")?)
+            .callback(move |s| {
+                if let Ok(b) = decode::<TransitionBatch>(&s.payload().to_bytes()) {
+                    let mut t = total.lock().unwrap_or_else(|e| e.into_inner());
+                    *t += b.transitions.len() as u64;
+                    sent.lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push((*t, Instant::now()));
+                }
+            })
+            .await
+            .map_err(anyhow::Error::from_boxed)?
+    };
+    let _s2 = {
+        let policies = policies.clone();
+        session
+            .declare_subscriber(keys.policy())
+            .callback(move |s| {
+                if let Ok(p) = decode::<Policy>(&s.payload().to_bytes()) {
+                    policies
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push((p.real_transitions, Instant::now()));
+                }
+            })
+            .await
+            .map_err(anyhow::Error::from_boxed)?
+    };
+
+    let mut cfg = BridgeConfig::default();
+    cfg.journal.dir = dir.join("journal");
+    cfg.policy_max_age_s = 3600.0;
+    cfg.hardware = HardwareConfig::Virtual(VirtualConfig::default());
+    let zargs = ZenohArgs {
+        mode: Some(Mode::Client),
+        ..ZenohArgs::connecting_to(fleet, &endpoint)
+    };
+    let bridge = Bridge::start(cfg.clone(), &zargs, Duration::from_secs(3)).await?;
+    let cpu0 = cpu_seconds()?;
+    let t0 = Instant::now();
+    tokio::time::sleep(Duration::from_secs_f64(cli.seconds)).await;
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = cpu_seconds()? - cpu0;
+    let st = bridge.status();
+    let summary = bridge.shutdown().await?;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+
+    let sent = sent.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let policies = policies.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let mut lat: Vec<f64> = sent
+        .iter()
+        .filter_map(|&(count, at)| {
+            policies
+                .iter()
+                .find(|&&(real, pt)| real >= count && pt >= at)
+                .map(|&(_, pt)| (pt - at).as_secs_f64() * 1e3)
+        })
+        .collect();
+    let j = summary.stats.jitter;
+    let f = Figures {
+        seconds: wall,
+        control_hz: cfg.control_hz,
+        ticks: j.samples,
+        jitter_p50_us: j.p50_us,
+        jitter_p99_us: j.p99_us,
+        jitter_max_us: j.max_us,
+        overruns: j.overruns,
+        cpu_percent_of_one_core: 100.0 * cpu / wall,
+        real_transitions: st.transitions,
+        latency_samples: lat.len(),
+        transition_to_policy_p50_ms: pct(&mut lat, 0.5),
+        transition_to_policy_max_ms: lat.iter().copied().fold(f64::NAN, f64::max),
+    };
+    println!(
+        "bench-bridge: {:.1} s at {} Hz on the virtual robot",
+        f.seconds, f.control_hz
+    );
+    println!(
+        "  period jitter |T - 16.667 ms|: p50 {:.1} us, p99 {:.1} us, max {:.1} us ({} ticks in window, {} overruns)",
+        f.jitter_p50_us, f.jitter_p99_us, f.jitter_max_us, f.ticks, f.overruns
+    );
+    println!(
+        "  bridge CPU: {:.1} % of one core",
+        f.cpu_percent_of_one_core
+    );
+    println!(
+        "  transition -> policy on loopback: p50 {:.1} ms, max {:.1} ms over {} batches ({} real transitions)",
+        f.transition_to_policy_p50_ms, f.transition_to_policy_max_ms, f.latency_samples, f.real_transitions
+    );
+    if let Some(p) = cli.json {
+        std::fs::write(&p, serde_json::to_vec_pretty(&f)?)?;
+    }
+    session.close().await.map_err(anyhow::Error::from_boxed)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}

@@ -1,0 +1,514 @@
+//! The 60 Hz control loop (its own thread; it never touches the disk or the network).
+//!
+//! Every tick: take the pose (from the virtual hardware, or the latest `pose/<id>` sample),
+//! assess safety ([`crate::safety`]), then either vent (any state but `Acting`, cutting a
+//! running primitive short) or drive the valves with Eq. 1 of the running primitive at
+//! `t = tick * period`. At a primitive boundary the state is the discretised pose and the
+//! action the latest policy's for it; the primitive's amplitude is capped at `max_duty`,
+//! so `|mu_i| <= A <= max_duty` on every valve. When the primitive's hold ends, the
+//! observed outcome `zeta(s, s')` (the sim MDP's discretisation) and the reward make the
+//! finished transition, handed to the courier to journal and publish, tagged `real`.
+//!
+//! Timing: ticks run on absolute deadlines `start + k * period`; a tick more than one period
+//! late skips the missed ticks (counted as overruns). An e-stop rings the [`Doorbell`], which
+//! wakes the loop between ticks to vent at once instead of at the next deadline.
+
+use crate::hardware::{Actuation, Hardware};
+use crate::jitter::Jitter;
+use crate::safety::{assess, SafetyInputs, SafetyLimits, SafetyTracker};
+use agents::gait::{MotionPrimitive, PrimitiveSet, N_LINKS};
+use agents::{ActionId, EnvSpec, StateId, Transition};
+use keyexprs::robot::{JitterStats, SafetyState};
+use keyexprs::Policy;
+use sim::mdp::{discretise, SnakeGrid};
+use sim::{Pose2, Terrain};
+use std::f64::consts::{PI, TAU};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::Sender;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+/// Wakes the control loop between ticks.
+#[derive(Debug, Default)]
+pub struct Doorbell {
+    rung: Mutex<bool>,
+    cv: Condvar,
+}
+
+impl Doorbell {
+    /// Wakes the loop.
+    pub fn ring(&self) {
+        *self.rung.lock().unwrap_or_else(|e| e.into_inner()) = true;
+        self.cv.notify_all();
+    }
+
+    /// Sleeps until `deadline` or a ring; returns whether it was rung.
+    fn wait_until(&self, deadline: Instant) -> bool {
+        let mut rung = self.rung.lock().unwrap_or_else(|e| e.into_inner());
+        loop {
+            if *rung {
+                *rung = false;
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            rung = self
+                .cv
+                .wait_timeout(rung, deadline - now)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+    }
+}
+
+/// Ticks between recomputations of the jitter percentiles (a sort of the window).
+const JITTER_EVERY: u64 = 30;
+
+/// A policy and when it arrived.
+#[derive(Debug, Clone)]
+pub struct HeldPolicy {
+    /// The policy.
+    pub policy: Arc<Policy>,
+    /// When the bridge received it.
+    pub received: Instant,
+}
+
+/// What the Zenoh callbacks, the signal handlers and the courier tell the loop.
+#[derive(Debug, Default)]
+pub struct Inputs {
+    /// The newest acceptable policy.
+    pub policy: Mutex<Option<HeldPolicy>>,
+    /// The latest pose and when it was taken.
+    pub pose: Mutex<Option<(Pose2, Instant)>>,
+    /// E-stop from the `cmd/estop` key.
+    pub estop_remote: AtomicBool,
+    /// E-stop from SIGUSR1 (released by SIGUSR2).
+    pub estop_signal: AtomicBool,
+    /// E-stop from the e-stop file.
+    pub estop_file: AtomicBool,
+    /// The journal cannot take another record.
+    pub journal_full: AtomicBool,
+    /// Stop the loop (venting).
+    pub stop: AtomicBool,
+    /// Malformed or unusable inputs ignored.
+    pub bad_inputs: AtomicU64,
+    /// Wakes the loop.
+    pub doorbell: Doorbell,
+}
+
+impl Inputs {
+    /// Takes `p` if it is newer than the held policy.
+    pub fn offer_policy(&self, p: Policy) {
+        let mut held = self.policy.lock().unwrap_or_else(|e| e.into_inner());
+        let newer = held.as_ref().is_none_or(|h| p.version >= h.policy.version);
+        if newer {
+            *held = Some(HeldPolicy {
+                policy: Arc::new(p),
+                received: Instant::now(),
+            });
+        }
+    }
+
+    /// Sets the latest pose, taken now.
+    pub fn set_pose(&self, pose: Pose2) {
+        *self.pose.lock().unwrap_or_else(|e| e.into_inner()) = Some((pose, Instant::now()));
+    }
+
+    /// Engages or releases an e-stop flag, waking the loop on a change.
+    pub fn set_estop(&self, flag: &AtomicBool, engaged: bool) {
+        if flag.swap(engaged, Ordering::AcqRel) != engaged {
+            self.doorbell.ring();
+        }
+    }
+
+    fn estop_local(&self) -> bool {
+        self.estop_signal.load(Ordering::Acquire) || self.estop_file.load(Ordering::Acquire)
+    }
+}
+
+/// A finished primitive, for the courier.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Finished {
+    /// The transition.
+    pub transition: Transition,
+    /// The version of the policy that chose its action.
+    pub policy_version: u64,
+    /// Whether it entered a goal.
+    pub done: bool,
+}
+
+/// What the loop reports (read by the stats publisher).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlStatus {
+    /// The safety state and its counters.
+    pub safety: SafetyTracker,
+    /// Primitives cut short.
+    pub aborted_primitives: u64,
+    /// Transitions finished.
+    pub transitions: u64,
+    /// Episodes ended at a goal.
+    pub episodes: u64,
+    /// The largest |duty| commanded.
+    pub max_duty_commanded: f64,
+    /// Jitter statistics.
+    pub jitter: JitterStats,
+    /// The policy version acted on.
+    pub policy_version: u64,
+    /// Age of the held policy.
+    pub policy_age: Option<Duration>,
+    /// Age of the last pose.
+    pub pose_age: Option<Duration>,
+    /// Latest curvature readings, 1/m.
+    pub curvature: [f64; N_LINKS],
+    /// When the valves were last vented by an e-stop (for latency measurements).
+    pub estop_vented_at: Option<Instant>,
+}
+
+/// The loop's fixed parameters.
+#[derive(Debug, Clone)]
+pub struct ControlParams {
+    /// The MDP spec (the learner's).
+    pub spec: EnvSpec,
+    /// The grid.
+    pub grid: SnakeGrid,
+    /// The arena geometry (for discretising poses).
+    pub arena: Terrain,
+    /// The action set.
+    pub primitives: PrimitiveSet,
+    /// Simulated control period, s (1 / control_hz).
+    pub period_s: f64,
+    /// Wall-clock period (the simulated one divided by the virtual speed-up).
+    pub wall_period: Duration,
+    /// Duty bound.
+    pub max_duty: f64,
+    /// Safety limits.
+    pub limits: SafetyLimits,
+    /// Whether the hardware gives the pose.
+    pub pose_from_hardware: bool,
+}
+
+/// The primitive being held.
+#[derive(Debug, Clone, Copy)]
+struct Running {
+    state: StateId,
+    action: ActionId,
+    heading0: f64,
+    primitive: MotionPrimitive,
+    policy_version: u64,
+    tick: u64,
+}
+
+/// The control loop.
+pub struct Controller {
+    hw: Box<dyn Hardware>,
+    p: ControlParams,
+    inputs: Arc<Inputs>,
+    status: Arc<Mutex<ControlStatus>>,
+    out: Sender<Finished>,
+    jitter: Jitter,
+    safety: SafetyTracker,
+    running: Option<Running>,
+    ticks_per_primitive: u64,
+    awaiting_reset: bool,
+    hardware_fault: bool,
+    aborted: u64,
+    transitions: u64,
+    episodes: u64,
+    max_duty: f64,
+    curvature: [f64; N_LINKS],
+    estop_vented_at: Option<Instant>,
+    vented: bool,
+    ticks: u64,
+}
+
+impl Controller {
+    /// A loop over `hw`; finished transitions go to `out`.
+    pub fn new(
+        hw: Box<dyn Hardware>,
+        p: ControlParams,
+        inputs: Arc<Inputs>,
+        out: Sender<Finished>,
+    ) -> Self {
+        let ticks_per_primitive = (p.primitives.duration_s / p.period_s).round().max(1.0) as u64;
+        let jitter = Jitter::new(p.wall_period);
+        Controller {
+            hw,
+            inputs,
+            status: Arc::new(Mutex::new(ControlStatus {
+                safety: SafetyTracker::default(),
+                aborted_primitives: 0,
+                transitions: 0,
+                episodes: 0,
+                max_duty_commanded: 0.0,
+                jitter: jitter.stats(),
+                policy_version: 0,
+                policy_age: None,
+                pose_age: None,
+                curvature: [0.0; N_LINKS],
+                estop_vented_at: None,
+            })),
+            out,
+            jitter,
+            safety: SafetyTracker::default(),
+            running: None,
+            ticks_per_primitive,
+            awaiting_reset: false,
+            hardware_fault: false,
+            aborted: 0,
+            transitions: 0,
+            episodes: 0,
+            max_duty: 0.0,
+            curvature: [0.0; N_LINKS],
+            estop_vented_at: None,
+            vented: false,
+            ticks: 0,
+            p,
+        }
+    }
+
+    /// The status the loop publishes.
+    pub fn status(&self) -> Arc<Mutex<ControlStatus>> {
+        self.status.clone()
+    }
+
+    /// Runs until `inputs.stop`, then vents.
+    pub fn run(mut self) {
+        let period = self.p.wall_period;
+        let mut next = Instant::now();
+        let mut last_tick: Option<Instant> = None;
+        'run: loop {
+            loop {
+                if self.inputs.stop.load(Ordering::Acquire) {
+                    break 'run;
+                }
+                if Instant::now() >= next {
+                    break;
+                }
+                if self.inputs.doorbell.wait_until(next) {
+                    self.urgent();
+                }
+            }
+            let now = Instant::now();
+            if let Some(prev) = last_tick {
+                self.jitter.record(now - prev);
+            }
+            last_tick = Some(now);
+            next += period;
+            if now > next {
+                let behind = (now - next).as_secs_f64() / period.as_secs_f64();
+                self.jitter.overrun(behind.ceil() as u64);
+                next = now + period;
+            }
+            self.tick(now);
+            self.ticks += 1;
+            self.publish_status(now);
+        }
+        if let Err(e) = self.hw.vent() {
+            tracing::error!("venting at shutdown failed: {e}");
+        }
+        self.safety.enter(SafetyState::Stopped);
+        self.publish_status(Instant::now());
+    }
+
+    /// Between ticks: an e-stop vents at once.
+    fn urgent(&mut self) {
+        if self.inputs.estop_remote.load(Ordering::Acquire) || self.inputs.estop_local() {
+            self.stop_now();
+            self.estop_vented_at = Some(Instant::now());
+            let state = if self.inputs.estop_remote.load(Ordering::Acquire) {
+                SafetyState::EstopRemote
+            } else {
+                SafetyState::EstopLocal
+            };
+            self.safety.enter(state);
+            self.publish_status(Instant::now());
+        }
+    }
+
+    /// Vents and cuts the running primitive short.
+    fn stop_now(&mut self) {
+        if self.running.take().is_some() {
+            self.aborted += 1;
+        }
+        if !self.vented {
+            if let Err(e) = self.hw.vent() {
+                tracing::error!("venting failed: {e}");
+                self.hardware_fault = true;
+            }
+            self.vented = true;
+        }
+    }
+
+    fn tick(&mut self, now: Instant) {
+        if self.p.pose_from_hardware {
+            if let Some(pose) = self.hw.pose() {
+                self.inputs.set_pose(pose);
+            }
+        }
+        let pose = *self.inputs.pose.lock().unwrap_or_else(|e| e.into_inner());
+        let policy = self
+            .inputs
+            .policy
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        if self.awaiting_reset {
+            if let Some((pose, _)) = pose {
+                let s = self.discretise(pose);
+                self.awaiting_reset = self.p.spec.task.terminal[s as usize];
+            }
+        }
+        let inputs = SafetyInputs {
+            estop_remote: self.inputs.estop_remote.load(Ordering::Acquire),
+            estop_local: self.inputs.estop_local(),
+            hardware_fault: self.hardware_fault,
+            pose_age: pose.map(|(_, t)| now.saturating_duration_since(t)),
+            policy_age: policy
+                .as_ref()
+                .map(|h| now.saturating_duration_since(h.received)),
+            journal_full: self.inputs.journal_full.load(Ordering::Acquire),
+            awaiting_reset: self.awaiting_reset,
+        };
+        let state = assess(&inputs, &self.p.limits);
+        let changed = self.safety.enter(state);
+        match self.hw.curvature() {
+            Ok(k) => self.curvature = k,
+            Err(e) => {
+                tracing::error!("{e}");
+                self.hardware_fault = true;
+            }
+        }
+        let (Some((pose, _)), Some(held), SafetyState::Acting) = (pose, policy, state) else {
+            self.stop_now();
+            if changed && matches!(state, SafetyState::EstopRemote | SafetyState::EstopLocal) {
+                self.estop_vented_at = Some(Instant::now());
+            }
+            // The virtual robot's physics goes on while vented.
+            if let Err(e) = self.hw.actuate(&Actuation::Vent, self.p.period_s) {
+                tracing::error!("{e}");
+                self.hardware_fault = true;
+            }
+            return;
+        };
+        let run = match self.running {
+            Some(r) => r,
+            None => {
+                let s = self.discretise(pose);
+                let a = held.policy.actions[s as usize];
+                let prim = self.p.primitives.primitives[a as usize];
+                Running {
+                    state: s,
+                    action: a,
+                    heading0: pose.theta,
+                    primitive: MotionPrimitive::new(
+                        prim.amplitude.min(self.p.max_duty),
+                        prim.offset,
+                    ),
+                    policy_version: held.policy.version,
+                    tick: 0,
+                }
+            }
+        };
+        let act = Actuation::Gait {
+            gait: self.p.primitives.gait,
+            primitive: run.primitive,
+            t: run.tick as f64 * self.p.period_s,
+        };
+        let peak = act.duty().iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        self.max_duty = self.max_duty.max(peak);
+        if let Err(e) = self.hw.actuate(&act, self.p.period_s) {
+            tracing::error!("{e}");
+            self.hardware_fault = true;
+            return;
+        }
+        self.vented = false;
+        let run = Running {
+            tick: run.tick + 1,
+            ..run
+        };
+        if run.tick < self.ticks_per_primitive {
+            self.running = Some(run);
+            return;
+        }
+        self.running = None;
+        // The pose after the hold: from the hardware now, or the latest external sample.
+        let after = if self.p.pose_from_hardware {
+            self.hw.pose().unwrap_or(pose)
+        } else {
+            pose
+        };
+        self.finish(run, after);
+    }
+
+    fn finish(&mut self, run: Running, after: Pose2) {
+        let next = self.discretise(after);
+        let turned = (after.theta - run.heading0 + PI).rem_euclid(TAU) - PI;
+        let (outcome, _saturated) = self.p.grid.observe(run.state, next, turned);
+        let done = self.p.spec.task.terminal[next as usize];
+        let transition = Transition {
+            state: run.state,
+            action: run.action,
+            outcome,
+            reward: self.p.spec.task.reward(next as usize) as f32,
+        };
+        self.transitions += 1;
+        if self
+            .out
+            .send(Finished {
+                transition,
+                policy_version: run.policy_version,
+                done,
+            })
+            .is_err()
+        {
+            tracing::error!("the courier is gone: stopping");
+            self.inputs.stop.store(true, Ordering::Release);
+        }
+        if done {
+            self.episodes += 1;
+            if self.hw.reset_episode() {
+                if let Some(p) = self.hw.pose() {
+                    self.inputs.set_pose(p);
+                }
+            } else {
+                self.awaiting_reset = true;
+            }
+        }
+    }
+
+    fn discretise(&self, pose: Pose2) -> StateId {
+        discretise(&self.p.grid, &self.p.arena, pose)
+    }
+
+    fn publish_status(&self, now: Instant) {
+        let policy = self
+            .inputs
+            .policy
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        let pose = *self.inputs.pose.lock().unwrap_or_else(|e| e.into_inner());
+        let mut s = self.status.lock().unwrap_or_else(|e| e.into_inner());
+        *s = ControlStatus {
+            safety: self.safety,
+            aborted_primitives: self.aborted,
+            transitions: self.transitions,
+            episodes: self.episodes,
+            max_duty_commanded: self.max_duty,
+            jitter: if self.ticks.is_multiple_of(JITTER_EVERY)
+                || self.safety.state == SafetyState::Stopped
+            {
+                self.jitter.stats()
+            } else {
+                s.jitter
+            },
+            policy_version: policy.as_ref().map_or(0, |h| h.policy.version),
+            policy_age: policy.map(|h| now.saturating_duration_since(h.received)),
+            pose_age: pose.map(|(_, t)| now.saturating_duration_since(t)),
+            curvature: self.curvature,
+            estop_vented_at: self.estop_vented_at,
+        };
+    }
+}

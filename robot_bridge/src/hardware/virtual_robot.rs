@@ -1,0 +1,295 @@
+//! The virtual robot: the `sim` crate's snake with parameters shifted away from the
+//! pretraining sim (the reality gap), so the whole bridge runs without a robot.
+//!
+//! The gap is three physical shifts, each a factor on the pretraining config:
+//! every Coulomb friction coefficient and drag of every surface (`friction_scale`), the
+//! chamber pressure time constant `tau` of `tau dp/dt = mu - p` (`pressure_tau_scale`),
+//! and the curvature sensors' noise (`sensor_noise_std_per_m`, absolute).
+//! The valves go through the sim's own 60 Hz PWM and chamber model: an [`Actuation::Gait`]
+//! starts the sim's Eq. 1 drive at `t = 0` (same gait, same capped primitive, same PWM
+//! sampling instants as the controller's), [`Actuation::Vent`] a zero-amplitude drive.
+
+use super::{Actuation, Hardware, HardwareError};
+use agents::gait::{GaitParams, MotionPrimitive, N_LINKS};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use sim::config::SurfaceParams;
+use sim::sensors::CurvatureSensor;
+use sim::{Drive, Pose2, SimConfig, SnakeWorld, Terrain};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// How the virtual robot differs from the pretraining sim.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RealityGap {
+    /// Factor on every friction coefficient and drag rate. Default 1.6.
+    pub friction_scale: f64,
+    /// Factor on the chamber pressure time constant. Default 2.5 (slower chambers).
+    pub pressure_tau_scale: f64,
+    /// The sensors' noise, 1/m. Default 0.6 (twice the sim's default).
+    pub sensor_noise_std_per_m: f64,
+}
+
+impl Default for RealityGap {
+    fn default() -> Self {
+        RealityGap {
+            friction_scale: 1.6,
+            pressure_tau_scale: 2.5,
+            sensor_noise_std_per_m: 0.6,
+        }
+    }
+}
+
+impl RealityGap {
+    /// No gap: the virtual robot is the pretraining sim.
+    pub const NONE: RealityGap = RealityGap {
+        friction_scale: 1.0,
+        pressure_tau_scale: 1.0,
+        sensor_noise_std_per_m: 0.3,
+    };
+
+    /// Rejects non-positive or non-finite factors.
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if ok(self.friction_scale)
+            && ok(self.pressure_tau_scale)
+            && self.sensor_noise_std_per_m.is_finite()
+            && self.sensor_noise_std_per_m >= 0.0
+        {
+            Ok(())
+        } else {
+            Err(format!(
+                "reality gap {self:?}: factors must be finite and > 0"
+            ))
+        }
+    }
+
+    /// The virtual robot's physics: `sim` with the shifts applied.
+    pub fn apply(&self, sim: &SimConfig) -> SimConfig {
+        let mut c = sim.clone();
+        let f = self.friction_scale;
+        let scale = |p: &mut SurfaceParams| {
+            p.mu_forward *= f;
+            p.mu_backward *= f;
+            p.mu_normal *= f;
+            p.drag_per_s *= f;
+        };
+        let s = &mut c.terrain.surfaces;
+        for p in [&mut s.carpet, &mut s.sand, &mut s.smooth, &mut s.slope] {
+            scale(p);
+        }
+        c.actuation.pressure_tau_s *= self.pressure_tau_scale;
+        c.sensor.noise_std_per_m = self.sensor_noise_std_per_m;
+        c
+    }
+}
+
+/// What the valves of a virtual robot did, for tests and benchmarks to check.
+#[derive(Debug, Default)]
+pub struct ValveProbe {
+    vented_since: Mutex<Option<Instant>>,
+    max_duty_bits: AtomicU64,
+}
+
+impl ValveProbe {
+    /// When every chamber was last vented, if they are vented now.
+    pub fn vented_since(&self) -> Option<Instant> {
+        *self.vented_since.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The largest |duty| any valve was commanded.
+    pub fn max_duty(&self) -> f64 {
+        f64::from_bits(self.max_duty_bits.load(Ordering::Acquire))
+    }
+
+    fn record(&self, act: &Actuation) {
+        let mut v = self.vented_since.lock().unwrap_or_else(|e| e.into_inner());
+        let peak = act.duty().iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        if peak == 0.0 {
+            v.get_or_insert_with(Instant::now);
+        } else {
+            *v = None;
+        }
+        if peak > self.max_duty() {
+            self.max_duty_bits.store(peak.to_bits(), Ordering::Release);
+        }
+    }
+}
+
+/// The sim's snake on the config's terrain, with the gap applied.
+pub struct VirtualRobot {
+    world: SnakeWorld,
+    sensor: CurvatureSensor,
+    rng: ChaCha8Rng,
+    driving: Option<(GaitParams, MotionPrimitive)>,
+    probe: Arc<ValveProbe>,
+}
+
+impl VirtualRobot {
+    /// A virtual robot for the pretraining config `sim`, shifted by `gap`, at the start.
+    pub fn new(sim: &SimConfig, gap: &RealityGap, seed: u64) -> Result<Self, HardwareError> {
+        gap.validate().map_err(HardwareError)?;
+        let cfg = gap.apply(sim);
+        cfg.validate().map_err(|e| HardwareError(e.to_string()))?;
+        let terrain =
+            Arc::new(Terrain::from_config(&cfg.terrain).map_err(|e| HardwareError(e.to_string()))?);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut world = SnakeWorld::new(&cfg);
+        let pose = start_pose(&cfg, &mut rng);
+        world.add_snake(terrain, pose);
+        Ok(VirtualRobot {
+            sensor: CurvatureSensor::new(cfg.sensor.noise_std_per_m, seed ^ 0x5EED),
+            world,
+            rng,
+            driving: None,
+            probe: Arc::new(ValveProbe::default()),
+        })
+    }
+
+    /// The valve probe.
+    pub fn probe(&self) -> Arc<ValveProbe> {
+        self.probe.clone()
+    }
+
+    fn steps(&self, period_s: f64) -> usize {
+        (period_s / self.world.config().dt_s).round().max(1.0) as usize
+    }
+}
+
+/// The start cell's centre and heading, jittered like the sim MDP's start.
+fn start_pose(cfg: &SimConfig, rng: &mut ChaCha8Rng) -> Pose2 {
+    let m = &cfg.mdp;
+    let c = cfg.terrain.cell_m;
+    let j = m.start_jitter;
+    let mut u = || {
+        if j > 0.0 {
+            rng.random_range(-j..j)
+        } else {
+            0.0
+        }
+    };
+    Pose2 {
+        x: (m.start_cell[0] as f64 + 0.5 + 0.5 * u()) * c,
+        y: (m.start_cell[1] as f64 + 0.5 + 0.5 * u()) * c,
+        theta: m.start_heading as f64 * FRAC_PI_2 + FRAC_PI_4 * u(),
+    }
+}
+
+impl Hardware for VirtualRobot {
+    fn name(&self) -> &'static str {
+        "virtual"
+    }
+
+    fn actuate(&mut self, act: &Actuation, period_s: f64) -> Result<(), HardwareError> {
+        self.probe.record(act);
+        match *act {
+            Actuation::Gait { gait, primitive, t } => {
+                if t == 0.0 || self.driving != Some((gait, primitive)) {
+                    self.world.set_drive(0, Drive::Gait { gait, primitive });
+                    self.driving = Some((gait, primitive));
+                }
+            }
+            Actuation::Vent => {
+                if self.driving.is_some() {
+                    self.vent()?;
+                }
+            }
+        }
+        self.world.run(self.steps(period_s));
+        Ok(())
+    }
+
+    fn vent(&mut self) -> Result<(), HardwareError> {
+        self.probe.record(&Actuation::Vent);
+        self.world.set_drive(
+            0,
+            Drive::Gait {
+                gait: GaitParams::default(),
+                primitive: MotionPrimitive::new(0.0, 0.0),
+            },
+        );
+        self.driving = None;
+        Ok(())
+    }
+
+    fn curvature(&mut self) -> Result<[f64; N_LINKS], HardwareError> {
+        Ok(self.sensor.read(self.world.snake(0), self.world.physics()))
+    }
+
+    fn pose(&self) -> Option<Pose2> {
+        Some(self.world.snake(0).pose(self.world.physics()))
+    }
+
+    fn reset_episode(&mut self) -> bool {
+        let cfg = self.world.config().clone();
+        let pose = start_pose(&cfg, &mut self.rng);
+        self.world.reset_snake(0, pose);
+        self.driving = None;
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gap_shifts_friction_tau_and_noise() {
+        let base = SimConfig::default();
+        let gap = RealityGap::default();
+        let c = gap.apply(&base);
+        assert_eq!(
+            c.terrain.surfaces.sand.mu_normal,
+            base.terrain.surfaces.sand.mu_normal * gap.friction_scale
+        );
+        assert_eq!(
+            c.actuation.pressure_tau_s,
+            base.actuation.pressure_tau_s * gap.pressure_tau_scale
+        );
+        assert_eq!(c.sensor.noise_std_per_m, gap.sensor_noise_std_per_m);
+        assert!(RealityGap {
+            friction_scale: f64::NAN,
+            ..gap
+        }
+        .validate()
+        .is_err());
+    }
+
+    #[test]
+    fn the_gait_bends_the_links_and_venting_relaxes_them() {
+        let mut r = VirtualRobot::new(&SimConfig::default(), &RealityGap::NONE, 3).unwrap();
+        let p = agents::gait::PrimitiveSet::standard();
+        let period = 1.0 / 60.0;
+        for k in 0..30 {
+            let act = Actuation::Gait {
+                gait: p.gait,
+                primitive: p.primitives[8],
+                t: k as f64 * period,
+            };
+            r.actuate(&act, period).unwrap();
+        }
+        let bent = r
+            .world
+            .snake(0)
+            .pressures()
+            .iter()
+            .fold(0.0f64, |m, p| m.max(p.abs()));
+        assert!(bent > 0.3, "pressure {bent}");
+        assert!(r.probe().vented_since().is_none());
+        for _ in 0..60 {
+            r.actuate(&Actuation::Vent, period).unwrap();
+        }
+        let rest = r
+            .world
+            .snake(0)
+            .pressures()
+            .iter()
+            .fold(0.0f64, |m, p| m.max(p.abs()));
+        assert!(rest < 0.01, "pressure after venting {rest}");
+        assert!(r.probe().vented_since().is_some());
+    }
+}

@@ -1,0 +1,530 @@
+//! The on-disk, append-only journal of real transition batches: every batch stays on disk
+//! until the learner's acknowledgement covers it.
+//!
+//! **Layout.** A directory of segment files `<id:016x>.seg`, oldest first. A segment starts
+//! with the 8-byte header `SNKJ` + format version (u32 LE) and holds records
+//! `len: u32 LE | crc32(payload): u32 LE | payload`, the payload being the encoded
+//! [`TransitionBatch`] exactly as sent (it names its run id and sequence number). Each
+//! record is written with one `write` and `fdatasync`ed before the batch is published.
+//!
+//! **Crash safety.** On open every segment is scanned; the first record whose header or
+//! payload is incomplete, whose CRC does not match, or whose payload does not decode ends
+//! the segment: the file is truncated there and the cut bytes are counted (`torn_bytes`).
+//! A torn tail is thus skipped, never misread, and later appends start in a new segment.
+//!
+//! **Bound.** The segments' total size never exceeds `max_bytes`: an append that would
+//! cross it is refused with [`JournalError::Full`] (the caller keeps the batch and stops the
+//! robot from taking new samples, counted in `full_stops`); nothing is ever dropped. A
+//! segment is deleted once it is closed and every record in it is acknowledged.
+//!
+//! **Exactly once.** Recovered batches are resent with their original `(run id, seq)`, so
+//! the learner's per-run de-duplication counts each once however often it is resent.
+
+use keyexprs::{decode, Ack, TransitionBatch};
+use std::collections::{BTreeMap, VecDeque};
+use std::fs::{self, File, OpenOptions};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The segment header: magic and format.
+const MAGIC: &[u8; 4] = b"SNKJ";
+/// The journal format version.
+pub const JOURNAL_FORMAT: u32 = 1;
+/// Bytes of a segment header.
+const SEGMENT_HEADER: u64 = 8;
+/// Bytes of a record header.
+const RECORD_HEADER: u64 = 8;
+/// Largest payload accepted on recovery (a larger length field is a torn or corrupt one).
+const MAX_PAYLOAD: u32 = 16 << 20;
+
+/// Why an append or open failed.
+#[derive(Debug, thiserror::Error)]
+pub enum JournalError {
+    /// The append would cross the disk bound.
+    #[error("journal full: {bytes} of {max_bytes} bytes used, record of {record} bytes refused")]
+    Full {
+        /// Bytes on disk.
+        bytes: u64,
+        /// The bound.
+        max_bytes: u64,
+        /// The refused record's size.
+        record: u64,
+    },
+    /// A file-system error.
+    #[error("journal i/o: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// One journaled, unacknowledged batch.
+#[derive(Debug, Clone)]
+struct Pending {
+    payload: Vec<u8>,
+    transitions: u64,
+    segment: u64,
+    sent_at: Option<Instant>,
+}
+
+/// One segment file.
+#[derive(Debug)]
+struct Segment {
+    id: u64,
+    bytes: u64,
+    live: usize,
+}
+
+/// What a journal holds and has done.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct JournalCounters {
+    /// Batches recovered from disk at open.
+    pub recovered_batches: u64,
+    /// Bytes cut off torn or corrupt tails at open.
+    pub torn_bytes: u64,
+    /// Appends refused at the bound.
+    pub refused_appends: u64,
+    /// Batches acknowledged.
+    pub acked_batches: u64,
+    /// Transitions acknowledged.
+    pub acked_transitions: u64,
+}
+
+/// The journal. Not shared: one thread owns it.
+#[derive(Debug)]
+pub struct Journal {
+    dir: PathBuf,
+    max_bytes: u64,
+    segment_bytes: u64,
+    fsync: bool,
+    segments: VecDeque<Segment>,
+    active: Option<File>,
+    bytes: u64,
+    pending: BTreeMap<(u64, u64), Pending>,
+    /// Counters.
+    pub counters: JournalCounters,
+}
+
+fn segment_path(dir: &Path, id: u64) -> PathBuf {
+    dir.join(format!("{id:016x}.seg"))
+}
+
+fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    File::open(dir)?.sync_all()
+}
+
+impl Journal {
+    /// Opens (creating) the journal in `dir`, recovering every intact batch and cutting off
+    /// torn tails.
+    pub fn open(
+        dir: &Path,
+        max_bytes: u64,
+        segment_bytes: u64,
+        fsync: bool,
+    ) -> Result<Self, JournalError> {
+        fs::create_dir_all(dir)?;
+        let mut ids: Vec<u64> = fs::read_dir(dir)?
+            .filter_map(|e| e.ok())
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                u64::from_str_radix(name.strip_suffix(".seg")?, 16).ok()
+            })
+            .collect();
+        ids.sort_unstable();
+        let mut j = Journal {
+            dir: dir.to_owned(),
+            max_bytes,
+            segment_bytes,
+            fsync,
+            segments: VecDeque::new(),
+            active: None,
+            bytes: 0,
+            pending: BTreeMap::new(),
+            counters: JournalCounters::default(),
+        };
+        for id in ids {
+            j.recover_segment(id)?;
+        }
+        j.delete_settled_segments()?;
+        Ok(j)
+    }
+
+    /// Reads segment `id`, keeps its intact records, truncates it after the last one.
+    fn recover_segment(&mut self, id: u64) -> Result<(), JournalError> {
+        let path = segment_path(&self.dir, id);
+        let mut data = Vec::new();
+        File::open(&path)?.read_to_end(&mut data)?;
+        let mut good = 0usize;
+        let mut live = 0usize;
+        if data.len() as u64 >= SEGMENT_HEADER
+            && &data[..4] == MAGIC
+            && u32::from_le_bytes([data[4], data[5], data[6], data[7]]) == JOURNAL_FORMAT
+        {
+            good = SEGMENT_HEADER as usize;
+            while let Some((len, rec)) = parse_record(&data[good..]) {
+                let batch = match decode::<TransitionBatch>(rec) {
+                    Ok(b) => b,
+                    Err(e) => {
+                        tracing::error!(
+                            "journal {}: a record with a good CRC does not decode: {e}",
+                            path.display()
+                        );
+                        break;
+                    }
+                };
+                let key = (batch.run_id, batch.seq);
+                let transitions = batch.transitions.len() as u64;
+                if self
+                    .pending
+                    .insert(
+                        key,
+                        Pending {
+                            payload: rec.to_vec(),
+                            transitions,
+                            segment: id,
+                            sent_at: None,
+                        },
+                    )
+                    .is_none()
+                {
+                    live += 1;
+                }
+                good += len;
+                self.counters.recovered_batches += 1;
+            }
+        }
+        let cut = data.len() - good;
+        if cut > 0 {
+            tracing::warn!(
+                "journal {}: cutting off a torn or corrupt tail of {cut} bytes",
+                path.display()
+            );
+            self.counters.torn_bytes += cut as u64;
+            if good == 0 {
+                fs::remove_file(&path)?;
+                sync_dir(&self.dir)?;
+                return Ok(());
+            }
+            let f = OpenOptions::new().write(true).open(&path)?;
+            f.set_len(good as u64)?;
+            f.sync_all()?;
+        }
+        self.bytes += good as u64;
+        self.segments.push_back(Segment {
+            id,
+            bytes: good as u64,
+            live,
+        });
+        Ok(())
+    }
+
+    /// Appends one encoded batch (`run_id`, `seq` as it names them), durably.
+    pub fn append(
+        &mut self,
+        run_id: u64,
+        seq: u64,
+        transitions: u64,
+        payload: &[u8],
+    ) -> Result<(), JournalError> {
+        let record = RECORD_HEADER + payload.len() as u64;
+        let needs_new = match (&self.active, self.segments.back()) {
+            (Some(_), Some(s)) => s.bytes + record > self.segment_bytes && s.bytes > SEGMENT_HEADER,
+            _ => true,
+        };
+        let extra = if needs_new { SEGMENT_HEADER } else { 0 };
+        if self.bytes + extra + record > self.max_bytes {
+            self.counters.refused_appends += 1;
+            return Err(JournalError::Full {
+                bytes: self.bytes,
+                max_bytes: self.max_bytes,
+                record,
+            });
+        }
+        if needs_new {
+            self.open_segment()?;
+        }
+        let mut buf = Vec::with_capacity(record as usize);
+        buf.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        buf.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+        buf.extend_from_slice(payload);
+        let file = self.active.as_mut().expect("a segment is open");
+        file.write_all(&buf)?;
+        if self.fsync {
+            file.sync_data()?;
+        }
+        let seg = self.segments.back_mut().expect("a segment is open");
+        seg.bytes += record;
+        seg.live += 1;
+        let segment = seg.id;
+        self.bytes += record;
+        self.pending.insert(
+            (run_id, seq),
+            Pending {
+                payload: payload.to_vec(),
+                transitions,
+                segment,
+                sent_at: Some(Instant::now()),
+            },
+        );
+        Ok(())
+    }
+
+    fn open_segment(&mut self) -> Result<(), JournalError> {
+        let id = self.segments.back().map_or(0, |s| s.id + 1);
+        let path = segment_path(&self.dir, id);
+        let mut f = OpenOptions::new()
+            .create_new(true)
+            .append(true)
+            .open(&path)?;
+        let mut header = MAGIC.to_vec();
+        header.extend_from_slice(&JOURNAL_FORMAT.to_le_bytes());
+        f.write_all(&header)?;
+        f.sync_all()?;
+        sync_dir(&self.dir)?;
+        self.bytes += SEGMENT_HEADER;
+        self.segments.push_back(Segment {
+            id,
+            bytes: SEGMENT_HEADER,
+            live: 0,
+        });
+        self.active = Some(f);
+        Ok(())
+    }
+
+    /// Applies the learner's acknowledgement: frees every batch of each run up to its
+    /// highest contiguous sequence number, and deletes segments left with none.
+    pub fn ack(&mut self, ack: &Ack) -> Result<(), JournalError> {
+        for r in &ack.runs {
+            let covered: Vec<(u64, u64)> = self
+                .pending
+                .range((r.run_id, 0)..=(r.run_id, r.highest_contiguous_seq))
+                .map(|(k, _)| *k)
+                .collect();
+            for k in covered {
+                if let Some(p) = self.pending.remove(&k) {
+                    self.counters.acked_batches += 1;
+                    self.counters.acked_transitions += p.transitions;
+                    if let Some(s) = self.segments.iter_mut().find(|s| s.id == p.segment) {
+                        s.live -= 1;
+                    }
+                }
+            }
+        }
+        self.delete_settled_segments()
+    }
+
+    /// Deletes every segment with no unacknowledged record, except the one being appended to.
+    fn delete_settled_segments(&mut self) -> Result<(), JournalError> {
+        let active = self.active.as_ref().and(self.segments.back().map(|s| s.id));
+        let mut deleted = false;
+        let mut kept = VecDeque::with_capacity(self.segments.len());
+        for s in self.segments.drain(..) {
+            if s.live == 0 && Some(s.id) != active {
+                fs::remove_file(segment_path(&self.dir, s.id))?;
+                self.bytes -= s.bytes;
+                deleted = true;
+            } else {
+                kept.push_back(s);
+            }
+        }
+        self.segments = kept;
+        if deleted {
+            sync_dir(&self.dir)?;
+        }
+        Ok(())
+    }
+
+    /// The batches to (re)send: never sent by this process, or last sent before
+    /// `now - after` (all of them for `after = 0`). Marks them sent at `now`.
+    pub fn due(&mut self, now: Instant, after: Duration) -> Vec<Vec<u8>> {
+        self.pending
+            .values_mut()
+            .filter(|p| {
+                p.sent_at
+                    .is_none_or(|t| now.saturating_duration_since(t) >= after)
+            })
+            .map(|p| {
+                p.sent_at = Some(now);
+                p.payload.clone()
+            })
+            .collect()
+    }
+
+    /// The lowest unacknowledged sequence number of `run_id`, if any.
+    pub fn lowest_pending(&self, run_id: u64) -> Option<u64> {
+        self.pending
+            .range((run_id, 0)..=(run_id, u64::MAX))
+            .next()
+            .map(|(k, _)| k.1)
+    }
+
+    /// Bytes on disk.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    /// The bound.
+    pub fn max_bytes(&self) -> u64 {
+        self.max_bytes
+    }
+
+    /// Unacknowledged batches.
+    pub fn unacked_batches(&self) -> u64 {
+        self.pending.len() as u64
+    }
+
+    /// Transitions in unacknowledged batches.
+    pub fn unacked_transitions(&self) -> u64 {
+        self.pending.values().map(|p| p.transitions).sum()
+    }
+
+    /// Whether a record of `record_bytes` (plus a segment header) still fits.
+    pub fn has_room(&self, record_bytes: u64) -> bool {
+        self.bytes + SEGMENT_HEADER + RECORD_HEADER + record_bytes <= self.max_bytes
+    }
+}
+
+/// Parses one record at the start of `data`: its total length and payload, if intact.
+fn parse_record(data: &[u8]) -> Option<(usize, &[u8])> {
+    if data.len() < RECORD_HEADER as usize {
+        return None;
+    }
+    let len = u32::from_le_bytes([data[0], data[1], data[2], data[3]]);
+    let crc = u32::from_le_bytes([data[4], data[5], data[6], data[7]]);
+    if len == 0 || len > MAX_PAYLOAD {
+        return None;
+    }
+    let end = RECORD_HEADER as usize + len as usize;
+    let payload = data.get(RECORD_HEADER as usize..end)?;
+    (crc32fast::hash(payload) == crc).then_some((end, payload))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::Transition;
+    use keyexprs::{encode, PackedTransitions, RunAck, Source, SCHEMA_VERSION};
+    use std::borrow::Cow;
+
+    pub(crate) fn batch_bytes(run_id: u64, seq: u64, n: usize) -> Vec<u8> {
+        let ts: Vec<Transition> = (0..n)
+            .map(|i| Transition {
+                state: (seq as u32) * 10 + i as u32,
+                action: 1,
+                outcome: 2,
+                reward: -0.01,
+            })
+            .collect();
+        encode(&TransitionBatch {
+            schema_version: SCHEMA_VERSION,
+            fleet: Cow::Borrowed("f"),
+            env_hash: 9,
+            source: Source::Real,
+            worker_id: Cow::Borrowed("pi"),
+            run_id,
+            seq,
+            low_water: 0,
+            policy_version: 1,
+            transitions: PackedTransitions::from_transitions(&ts),
+        })
+        .unwrap()
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("journal-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        d
+    }
+
+    fn ack(run_id: u64, hc: u64) -> Ack {
+        Ack {
+            schema_version: SCHEMA_VERSION,
+            fleet: "f".into(),
+            worker_id: "pi".into(),
+            runs: vec![RunAck {
+                run_id,
+                highest_contiguous_seq: hc,
+                transitions: 0,
+            }],
+        }
+    }
+
+    #[test]
+    fn everything_survives_a_reopen_and_acks_free_segments() {
+        let dir = tmp("reopen");
+        let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+        for seq in 0..40 {
+            j.append(7, seq, 3, &batch_bytes(7, seq, 3)).unwrap();
+        }
+        let segs = fs::read_dir(&dir).unwrap().count();
+        assert!(segs > 2, "{segs} segments");
+        drop(j);
+        let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+        assert_eq!(j.counters.recovered_batches, 40);
+        assert_eq!(j.unacked_transitions(), 120);
+        assert_eq!(j.due(Instant::now(), Duration::from_secs(1000)).len(), 40);
+        j.ack(&ack(7, 39)).unwrap();
+        assert_eq!(j.unacked_batches(), 0);
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 0);
+        assert_eq!(j.bytes(), 0);
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_torn_tail_is_cut_off_never_misread() {
+        let dir = tmp("torn");
+        let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+        for seq in 0..5 {
+            j.append(1, seq, 2, &batch_bytes(1, seq, 2)).unwrap();
+        }
+        drop(j);
+        let path = segment_path(&dir, 0);
+        let full = fs::read(&path).unwrap();
+        let record = RECORD_HEADER as usize + batch_bytes(1, 4, 2).len();
+        // Cut inside the last record at every possible byte: 4 batches come back, each intact.
+        for cut in 1..record {
+            fs::write(&path, &full[..full.len() - cut]).unwrap();
+            let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+            assert_eq!(j.counters.recovered_batches, 4, "cut {cut}");
+            assert_eq!(j.counters.torn_bytes, (record - cut) as u64, "cut {cut}");
+            let sent = j.due(Instant::now(), Duration::ZERO);
+            for (seq, p) in sent.iter().enumerate() {
+                assert_eq!(p, &batch_bytes(1, seq as u64, 2));
+            }
+            assert_eq!(
+                fs::metadata(&path).unwrap().len(),
+                (full.len() - record) as u64
+            );
+            drop(j);
+            fs::write(&path, &full).unwrap();
+        }
+        // A flipped payload byte in the last record: its CRC fails, it is cut.
+        let mut flipped = full.clone();
+        let last = flipped.len() - 3;
+        flipped[last] ^= 0x40;
+        fs::write(&path, &flipped).unwrap();
+        let j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+        assert_eq!(j.counters.recovered_batches, 4);
+        assert_eq!(j.counters.torn_bytes, record as u64);
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_bound_refuses_and_counts_never_drops() {
+        let dir = tmp("bound");
+        let mut j = Journal::open(&dir, 4096, 1024, false).unwrap();
+        let mut seq = 0;
+        while j.append(3, seq, 1, &batch_bytes(3, seq, 1)).is_ok() {
+            seq += 1;
+        }
+        assert!(j.bytes() <= 4096);
+        assert_eq!(j.counters.refused_appends, 1);
+        assert_eq!(j.unacked_batches(), seq);
+        assert!(matches!(
+            j.append(3, seq, 1, &batch_bytes(3, seq, 1)),
+            Err(JournalError::Full { .. })
+        ));
+        j.ack(&ack(3, seq / 2)).unwrap();
+        assert!(j.append(3, seq, 1, &batch_bytes(3, seq, 1)).is_ok());
+        assert_eq!(j.lowest_pending(3), Some(seq / 2 + 1));
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,232 @@
+//! Safety on a real in-process bridge (virtual robot, real 60 Hz loop): e-stop latency from
+//! the `cmd/estop` key and from the e-stop file, and safe stops on a stale policy and on a
+//! lost pose. Latency is measured from just before the command is sent to the instant the
+//! virtual valves were vented (the robot's valve probe).
+
+use keyexprs::robot::{EStop, SafetyState};
+use keyexprs::{FleetKeys, Mode, Policy, ZenohArgs, SCHEMA_VERSION};
+use robot_bridge::config::PoseSourceKind;
+use robot_bridge::{Bridge, BridgeConfig};
+use sim::mdp::snake_spec;
+use sim::{Pose2, SimConfig};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+const PERIOD: Duration = Duration::from_micros(16_667);
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("bridge-safety-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn config(name: &str) -> BridgeConfig {
+    let mut c = BridgeConfig::default();
+    c.journal.dir = dir(name).join("journal");
+    c
+}
+
+/// A policy for the default snake MDP that always takes the fastest primitive.
+fn policy(fleet: &str, version: u64) -> Policy {
+    let spec = snake_spec(&SimConfig::default());
+    let n = spec.ram.spec().n_states;
+    Policy {
+        schema_version: SCHEMA_VERSION,
+        fleet: fleet.into(),
+        env_hash: keyexprs::env_hash(&spec),
+        version,
+        agent: "test".into(),
+        actions: vec![7; n],
+        values: vec![0.0; n],
+        knownness: vec![0.0; n],
+        types: vec![0; n],
+        n_types: 1,
+        sim_transitions: 0,
+        real_transitions: 0,
+    }
+}
+
+async fn wait_for(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + within;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+}
+
+/// A session with no endpoints at all (the stale and lost-pose tests need no network).
+fn local() -> ZenohArgs {
+    ZenohArgs {
+        fleet: "default".into(),
+        ..ZenohArgs::default()
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn estop_vents_within_one_period() {
+    let fleet = "estop";
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut cfg = config("estop");
+    let estop_file = dir("estop").join("ESTOP");
+    cfg.estop_file = Some(estop_file.clone());
+    let zargs = ZenohArgs {
+        fleet: fleet.into(),
+        listen: vec![endpoint.clone()],
+        ..ZenohArgs::default()
+    };
+    let bridge = Bridge::start(cfg, &zargs, Duration::ZERO).await.unwrap();
+    let operator = ZenohArgs {
+        fleet: fleet.into(),
+        connect: vec![endpoint],
+        mode: Some(Mode::Peer),
+        ..ZenohArgs::default()
+    }
+    .open()
+    .await
+    .unwrap();
+    let keys = FleetKeys::new(fleet).unwrap();
+    let publisher = operator.declare_publisher(keys.estop()).await.unwrap();
+    let probe = bridge.probe().unwrap().clone();
+    bridge.inputs().offer_policy(policy(fleet, 1));
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let mut latencies = Vec::new();
+    for round in 0..6 {
+        wait_for("acting with open valves", Duration::from_secs(5), || {
+            bridge.status().safety.state == SafetyState::Acting && probe.vented_since().is_none()
+        })
+        .await;
+        // Land the command at a random point of the control period.
+        tokio::time::sleep(Duration::from_micros(2_777 * round)).await;
+        let sent = Instant::now();
+        if round % 2 == 0 {
+            let msg = EStop {
+                schema_version: SCHEMA_VERSION,
+                engage: true,
+                reason: "test".into(),
+            };
+            publisher
+                .put(serde_json::to_vec(&msg).unwrap())
+                .await
+                .unwrap();
+        } else {
+            std::fs::write(&estop_file, b"").unwrap();
+        }
+        wait_for("the valves to vent", Duration::from_secs(1), || {
+            probe.vented_since().is_some()
+        })
+        .await;
+        let latency = probe
+            .vented_since()
+            .unwrap()
+            .saturating_duration_since(sent);
+        let state = bridge.status().safety.state;
+        let want = if round % 2 == 0 {
+            SafetyState::EstopRemote
+        } else {
+            SafetyState::EstopLocal
+        };
+        assert_eq!(state, want);
+        latencies.push(latency);
+        println!(
+            "e-stop via {}: vented after {latency:?}",
+            if round % 2 == 0 { "cmd/estop" } else { "file" }
+        );
+        // Stays vented while engaged.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert!(probe.vented_since().is_some());
+        if round % 2 == 0 {
+            let msg = EStop {
+                schema_version: SCHEMA_VERSION,
+                engage: false,
+                reason: "test".into(),
+            };
+            publisher
+                .put(serde_json::to_vec(&msg).unwrap())
+                .await
+                .unwrap();
+        } else {
+            std::fs::remove_file(&estop_file).unwrap();
+        }
+    }
+    let worst = latencies.iter().max().unwrap();
+    assert!(
+        *worst < PERIOD,
+        "worst e-stop latency {worst:?} >= one period"
+    );
+    let s = bridge.shutdown().await.unwrap();
+    assert_eq!(s.stats.estops, 6);
+    assert!(s.stats.max_duty_commanded <= 0.9 + 1e-12);
+    operator.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_stale_policy_brings_a_safe_stop() {
+    let mut cfg = config("stale");
+    cfg.policy_max_age_s = 0.5;
+    let bridge = Bridge::start(cfg, &local(), Duration::ZERO).await.unwrap();
+    let probe = bridge.probe().unwrap().clone();
+    assert_eq!(bridge.status().safety.state, SafetyState::NoPolicy);
+    bridge.inputs().offer_policy(policy("default", 1));
+    let got = Instant::now();
+    wait_for("acting", Duration::from_secs(2), || {
+        bridge.status().safety.state == SafetyState::Acting && probe.vented_since().is_none()
+    })
+    .await;
+    wait_for("a stale-policy stop", Duration::from_secs(2), || {
+        bridge.status().safety.state == SafetyState::StalePolicy
+    })
+    .await;
+    let stopped = probe.vented_since().expect("vented");
+    let after = stopped.saturating_duration_since(got);
+    println!("stale policy: vented {after:?} after the policy arrived (max age 0.5 s)");
+    assert!(after >= Duration::from_millis(500), "{after:?}");
+    assert!(after < Duration::from_millis(500) + 2 * PERIOD, "{after:?}");
+    let s = bridge.shutdown().await.unwrap();
+    assert!(s.stats.aborted_primitives >= 1);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_lost_pose_brings_a_safe_stop() {
+    let mut cfg = config("pose");
+    cfg.pose = PoseSourceKind::Zenoh;
+    cfg.pose_timeout_s = 0.1;
+    let bridge = Bridge::start(cfg, &local(), Duration::ZERO).await.unwrap();
+    let probe = bridge.probe().unwrap().clone();
+    bridge.inputs().offer_policy(policy("default", 1));
+    let pose = Pose2 {
+        x: 0.75,
+        y: 0.75,
+        theta: 0.0,
+    };
+    let start = Instant::now();
+    let mut last_pose = start;
+    while start.elapsed() < Duration::from_millis(600) {
+        bridge.inputs().set_pose(pose);
+        last_pose = Instant::now();
+        tokio::time::sleep(Duration::from_millis(10)).await;
+        if start.elapsed() > Duration::from_millis(300) {
+            assert_eq!(bridge.status().safety.state, SafetyState::Acting);
+            assert!(probe.vented_since().is_none());
+        }
+    }
+    wait_for("a lost-pose stop", Duration::from_secs(2), || {
+        bridge.status().safety.state == SafetyState::LostPose
+    })
+    .await;
+    let after = probe
+        .vented_since()
+        .expect("vented")
+        .saturating_duration_since(last_pose);
+    println!("lost pose: vented {after:?} after the last pose (timeout 0.1 s)");
+    assert!(after >= Duration::from_millis(100), "{after:?}");
+    assert!(after < Duration::from_millis(100) + 2 * PERIOD, "{after:?}");
+    bridge.shutdown().await.unwrap();
+}

@@ -1,0 +1,25 @@
+//! `sim-worker`: runs environments on the learner's latest policy and streams transitions.
+
+use clap::Parser;
+use sim::worker::{run, WorkerArgs};
+
+/// Runs M simulated environments and sends their transitions to the learner over Zenoh.
+#[derive(Parser)]
+#[command(name = "sim-worker", version, about)]
+struct Cli {
+    #[command(flatten)]
+    worker: WorkerArgs,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let summary = run(Cli::parse().worker).await?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}

@@ -1,0 +1,455 @@
+//! Every physical and task parameter of the simulation, loaded from JSON with documented
+//! defaults (`sim/config/snake.default.json` is `SimConfig::default()` written out).
+//!
+//! Units are SI throughout: metres, kilograms, seconds, radians (angles named `_deg` are in
+//! degrees). A missing field takes its default, an unknown field is an error, and
+//! [`SimConfig::validate`] rejects non-finite or out-of-range numbers before any physics runs.
+
+use agents::gait::PrimitiveSet;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Why a configuration was rejected.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("reading {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The JSON did not parse or did not match the schema.
+    #[error("parsing config: {0}")]
+    Parse(#[from] serde_json::Error),
+    /// A value is out of its range.
+    #[error("invalid config: {0}")]
+    Invalid(String),
+}
+
+/// The whole simulation: integrator, body, actuation, terrain, sensors and the MDP.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Physics time step, s. Default 1/240 s (four steps per 60 Hz PWM period).
+    pub dt_s: f64,
+    /// Rapier solver iterations per step. Default 2.
+    pub solver_iterations: usize,
+    /// Standard gravity, m/s^2 (loads the wheels and drives slopes).
+    pub gravity: f64,
+    /// Link geometry and mass.
+    pub body: BodyConfig,
+    /// Valves, chambers and bending stiffness.
+    pub actuation: ActuationConfig,
+    /// The cell grid and its surfaces.
+    pub terrain: TerrainConfig,
+    /// The per-link curvature sensors.
+    pub sensor: SensorConfig,
+    /// States, rewards and the action set of the snake MDP.
+    pub mdp: MdpConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            dt_s: 1.0 / 240.0,
+            solver_iterations: 2,
+            gravity: 9.81,
+            body: BodyConfig::default(),
+            actuation: ActuationConfig::default(),
+            terrain: TerrainConfig::default(),
+            sensor: SensorConfig::default(),
+            mdp: MdpConfig::default(),
+        }
+    }
+}
+
+/// The four soft links, each discretised into rigid segments joined by revolute joints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BodyConfig {
+    /// Length of one link along its (inextensible) centre line, m. Default 0.12.
+    pub link_length_m: f64,
+    /// Rigid segments per link. Default 2 (eight bodies, seven joints).
+    pub segments_per_link: usize,
+    /// Mass of one link including its wheels and caps, m. Default 0.1 kg.
+    pub link_mass_kg: f64,
+    /// Body width, m (segment rotational inertia and drawing). Default 0.04.
+    pub width_m: f64,
+}
+
+impl Default for BodyConfig {
+    fn default() -> Self {
+        BodyConfig {
+            link_length_m: 0.12,
+            segments_per_link: 2,
+            link_mass_kg: 0.1,
+            width_m: 0.04,
+        }
+    }
+}
+
+/// Valve PWM, chamber pressure and the bending it produces.
+///
+/// The signed duty cycle `mu_i` (Eq. 1) is sampled by the 60 Hz PWM (zero-order hold), the
+/// normalised pressure difference follows `tau dp/dt = mu - p`, and the link's rest curvature
+/// is `kappa_i = p_i * max_bend_rad / link_length_m`. The link bends toward its rest shape
+/// through a joint spring of the given stiffness and damping (the soft link's elasticity).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActuationConfig {
+    /// Valve PWM frequency, Hz. Default 60 (the robot's).
+    pub pwm_hz: f64,
+    /// Chamber pressure time constant `tau`, s. Default 0.1.
+    pub pressure_tau_s: f64,
+    /// Bend of one link at full pressure difference, rad. Default 1.0.
+    pub max_bend_rad: f64,
+    /// Bending stiffness per joint, N m / rad. Default 3: stiff enough that the friction
+    /// torque on a link (about 0.3 N m on carpet) bends it by only ~0.1 rad.
+    pub joint_stiffness_nm_per_rad: f64,
+    /// Bending damping per joint, N m s / rad. Default 0.02.
+    pub joint_damping_nms_per_rad: f64,
+}
+
+impl Default for ActuationConfig {
+    fn default() -> Self {
+        ActuationConfig {
+            pwm_hz: 60.0,
+            pressure_tau_s: 0.1,
+            max_bend_rad: 1.0,
+            joint_stiffness_nm_per_rad: 3.0,
+            joint_damping_nms_per_rad: 0.02,
+        }
+    }
+}
+
+/// One surface: the anisotropic Coulomb coefficients of Hu et al. (2009), a viscous drag and
+/// an incline.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SurfaceParams {
+    /// Coulomb coefficient for sliding toward the head, `mu_f`.
+    pub mu_forward: f64,
+    /// Coulomb coefficient for sliding toward the tail, `mu_b`.
+    pub mu_backward: f64,
+    /// Coulomb coefficient for sliding sideways, `mu_n` (the wheels resist it).
+    pub mu_normal: f64,
+    /// Viscous drag rate, 1/s (force `-drag * m * v`), for granular media.
+    pub drag_per_s: f64,
+    /// Incline angle, degrees: adds `g sin(slope)` downhill in the plane.
+    pub slope_deg: f64,
+    /// Downhill direction in the plane, degrees from +x.
+    pub downhill_deg: f64,
+}
+
+impl Default for SurfaceParams {
+    fn default() -> Self {
+        Surfaces::default().carpet
+    }
+}
+
+/// The parameters of the four terrain types.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Surfaces {
+    /// Carpet: wheels roll along the body and grip sideways.
+    pub carpet: SurfaceParams,
+    /// Sand: high rolling resistance and drag.
+    pub sand: SurfaceParams,
+    /// Smooth floor: wheels skid sideways, so little anisotropy.
+    pub smooth: SurfaceParams,
+    /// Slope: carpet on an incline (in-plane gravity toward -y).
+    pub slope: SurfaceParams,
+}
+
+impl Default for Surfaces {
+    fn default() -> Self {
+        let carpet = SurfaceParams {
+            mu_forward: 0.05,
+            mu_backward: 0.07,
+            mu_normal: 0.8,
+            drag_per_s: 0.0,
+            slope_deg: 0.0,
+            downhill_deg: 0.0,
+        };
+        Surfaces {
+            carpet,
+            sand: SurfaceParams {
+                mu_forward: 0.25,
+                mu_backward: 0.3,
+                mu_normal: 0.9,
+                drag_per_s: 2.0,
+                ..carpet
+            },
+            smooth: SurfaceParams {
+                mu_forward: 0.03,
+                mu_backward: 0.04,
+                mu_normal: 0.1,
+                ..carpet
+            },
+            // 2.5 degrees: tan(2.5) = 0.044 < mu_f, so friction holds a resting snake in
+            // any orientation; the slope still slows uphill and speeds downhill motion.
+            slope: SurfaceParams {
+                slope_deg: 2.5,
+                downhill_deg: -90.0,
+                ..carpet
+            },
+        }
+    }
+}
+
+/// Where the cell types come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum LayoutSource {
+    /// Random patches: `patches` seed points with random types, each cell takes the type of
+    /// the nearest (a Voronoi map, so types form contiguous regions).
+    Seeded {
+        /// The layout seed.
+        seed: u64,
+        /// Number of patches.
+        patches: usize,
+    },
+    /// Rows of characters, top row first (`c` carpet, `s` sand, `f` smooth floor, `r` slope).
+    Rows(Vec<String>),
+    /// A text file in the `Rows` format, one row a line.
+    MapFile(String),
+}
+
+/// The workspace: a grid of `nx x ny` square cells with the origin at the lower-left corner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TerrainConfig {
+    /// Cells along x. Default 8.
+    pub nx: usize,
+    /// Cells along y. Default 8.
+    pub ny: usize,
+    /// Cell side, m. Default 0.5: about the body length, and about what the fastest
+    /// primitive covers in one hold on carpet (so most relocations are at most one cell).
+    pub cell_m: f64,
+    /// The layout. Default a seeded map with 6 patches.
+    pub layout: LayoutSource,
+    /// The surface of each type.
+    pub surfaces: Surfaces,
+}
+
+impl Default for TerrainConfig {
+    fn default() -> Self {
+        TerrainConfig {
+            nx: 8,
+            ny: 8,
+            cell_m: 0.5,
+            layout: LayoutSource::Seeded {
+                seed: 7,
+                patches: 6,
+            },
+            surfaces: Surfaces::default(),
+        }
+    }
+}
+
+/// The Hall-effect curvature sensor on each link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    /// Standard deviation of the Gaussian reading noise, 1/m. Default 0.3.
+    pub noise_std_per_m: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        SensorConfig {
+            noise_std_per_m: 0.3,
+        }
+    }
+}
+
+/// The task and the action set of the snake MDP.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MdpConfig {
+    /// The motion primitives (gait frequency, phase delay, hold time, (A, phi) pairs).
+    pub primitives: PrimitiveSet,
+    /// Start cell `[x, y]`.
+    pub start_cell: [usize; 2],
+    /// Start heading sector (0 = +x, 1 = +y, 2 = -x, 3 = -y).
+    pub start_heading: usize,
+    /// Uniform jitter of the start position, as a fraction of a cell (0 = the cell centre).
+    pub start_jitter: f64,
+    /// Goal cells `[x, y]`: entering one ends the episode.
+    pub goals: Vec<[usize; 2]>,
+    /// Hazard cells `[x, y]`: entering one costs `hazard_reward`.
+    pub hazards: Vec<[usize; 2]>,
+    /// Reward on entering a goal cell.
+    pub goal_reward: f64,
+    /// Reward on entering a hazard cell.
+    pub hazard_reward: f64,
+    /// Reward of every step.
+    pub step_reward: f64,
+    /// Discount factor.
+    pub gamma: f64,
+}
+
+impl Default for MdpConfig {
+    fn default() -> Self {
+        MdpConfig {
+            primitives: PrimitiveSet::standard(),
+            start_cell: [1, 1],
+            start_heading: 0,
+            start_jitter: 0.3,
+            goals: vec![[6, 6]],
+            hazards: vec![[3, 4], [4, 3]],
+            goal_reward: 1.0,
+            hazard_reward: -0.5,
+            step_reward: -0.01,
+            gamma: 0.95,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Parses and validates JSON; missing fields take their defaults.
+    pub fn from_json(text: &str) -> Result<Self, ConfigError> {
+        let c: SimConfig = serde_json::from_str(text)?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads, parses and validates a JSON file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_json(&text)
+    }
+
+    /// Rejects non-finite numbers, empty sizes and cells outside the grid.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = [
+            ("dt_s", self.dt_s),
+            ("gravity", self.gravity),
+            ("body.link_length_m", self.body.link_length_m),
+            ("body.link_mass_kg", self.body.link_mass_kg),
+            ("body.width_m", self.body.width_m),
+            ("actuation.pwm_hz", self.actuation.pwm_hz),
+            ("actuation.pressure_tau_s", self.actuation.pressure_tau_s),
+            ("terrain.cell_m", self.terrain.cell_m),
+            ("mdp.primitives.duration_s", self.mdp.primitives.duration_s),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(format!("{name} = {v} must be finite and > 0")));
+            }
+        }
+        let non_negative = [
+            ("actuation.max_bend_rad", self.actuation.max_bend_rad),
+            (
+                "actuation.joint_stiffness_nm_per_rad",
+                self.actuation.joint_stiffness_nm_per_rad,
+            ),
+            (
+                "actuation.joint_damping_nms_per_rad",
+                self.actuation.joint_damping_nms_per_rad,
+            ),
+            ("sensor.noise_std_per_m", self.sensor.noise_std_per_m),
+            ("mdp.start_jitter", self.mdp.start_jitter),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(format!("{name} = {v} must be finite and >= 0")));
+            }
+        }
+        let s = &self.terrain.surfaces;
+        for (name, p) in [
+            ("carpet", s.carpet),
+            ("sand", s.sand),
+            ("smooth", s.smooth),
+            ("slope", s.slope),
+        ] {
+            let mus = [p.mu_forward, p.mu_backward, p.mu_normal, p.drag_per_s];
+            if mus.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
+                return Err(invalid(format!(
+                    "surface {name}: coefficients must be >= 0"
+                )));
+            }
+            if !(p.slope_deg.is_finite() && p.slope_deg.abs() < 60.0 && p.downhill_deg.is_finite())
+            {
+                return Err(invalid(format!("surface {name}: slope out of range")));
+            }
+        }
+        if self.solver_iterations == 0 || self.body.segments_per_link == 0 {
+            return Err(invalid(
+                "solver_iterations and segments_per_link must be >= 1",
+            ));
+        }
+        if self.terrain.nx == 0 || self.terrain.ny == 0 {
+            return Err(invalid("the terrain grid is empty"));
+        }
+        if self.mdp.start_jitter > 1.0 {
+            return Err(invalid("mdp.start_jitter must be <= 1"));
+        }
+        let m = &self.mdp;
+        if m.primitives.is_empty() {
+            return Err(invalid("mdp.primitives is empty"));
+        }
+        for c in m.goals.iter().chain(&m.hazards).chain([&m.start_cell]) {
+            if c[0] >= self.terrain.nx || c[1] >= self.terrain.ny {
+                return Err(invalid(format!("cell {c:?} outside the grid")));
+            }
+        }
+        if m.start_heading >= 4 {
+            return Err(invalid("mdp.start_heading must be 0..4"));
+        }
+        let steps = m.primitives.duration_s / self.dt_s;
+        if steps < 1.0 {
+            return Err(invalid("a primitive is shorter than one time step"));
+        }
+        Ok(())
+    }
+
+    /// Physics steps in one held primitive.
+    pub fn steps_per_primitive(&self) -> usize {
+        (self.mdp.primitives.duration_s / self.dt_s).round() as usize
+    }
+}
+
+fn invalid(msg: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid(msg.into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_default_file_is_the_default() {
+        let text = include_str!("../config/snake.default.json");
+        assert_eq!(SimConfig::from_json(text).unwrap(), SimConfig::default());
+    }
+
+    #[test]
+    fn missing_fields_default_and_unknown_fields_fail() {
+        let c = SimConfig::from_json(r#"{"dt_s": 0.002}"#).unwrap();
+        assert_eq!(c.dt_s, 0.002);
+        assert_eq!(c.body, BodyConfig::default());
+        assert!(SimConfig::from_json(r#"{"dt": 0.002}"#).is_err());
+    }
+
+    #[test]
+    fn bad_values_are_rejected() {
+        for bad in [
+            r#"{"dt_s": -1}"#,
+            r#"{"terrain": {"nx": 0}}"#,
+            r#"{"mdp": {"goals": [[99, 0]]}}"#,
+            r#"{"terrain": {"surfaces": {"sand": {"mu_normal": -0.1}}}}"#,
+            r#"{"body": {"segments_per_link": 0}}"#,
+        ] {
+            assert!(
+                matches!(SimConfig::from_json(bad), Err(ConfigError::Invalid(_))),
+                "{bad}"
+            );
+        }
+    }
+}
