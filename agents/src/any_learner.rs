@@ -8,8 +8,8 @@
 use crate::counts::CountTable;
 use crate::error::RamError;
 use crate::learner::{Learner, UpdateStats};
+use crate::plan_state::PlanState;
 use crate::planner::ValueIteration;
-use crate::ram::{ActionId, RamSpec};
 use crate::ram_rmax::RamRmax;
 use crate::rmax::Rmax;
 use crate::sc_rmax::{ScRmax, ScRmaxConfig};
@@ -196,9 +196,6 @@ impl Learner for AnyLearner {
     fn name(&self) -> &'static str {
         self.inner().name()
     }
-    fn spec(&self) -> &RamSpec {
-        self.inner().spec()
-    }
     fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
         self.inner_mut().observe(t, weight)
     }
@@ -214,14 +211,11 @@ impl Learner for AnyLearner {
     fn update(&mut self) -> UpdateStats {
         self.inner_mut().update()
     }
-    fn policy(&self) -> &[ActionId] {
-        self.inner().policy()
+    fn plan(&self) -> &PlanState {
+        self.inner().plan()
     }
-    fn values(&self) -> &[f64] {
-        self.inner().values()
-    }
-    fn knownness(&self) -> Vec<f64> {
-        self.inner().knownness()
+    fn known_pairs(&self) -> &[f64] {
+        self.inner().known_pairs()
     }
     fn types(&self) -> Vec<u32> {
         self.inner().types()

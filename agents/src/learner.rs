@@ -3,6 +3,7 @@
 
 use crate::counts::CountTable;
 use crate::error::RamError;
+use crate::plan_state::{mean_over_actions, PlanState};
 use crate::ram::{ActionId, RamSpec};
 use crate::transition::Transition;
 use serde::{Deserialize, Serialize};
@@ -24,7 +25,9 @@ pub trait Learner {
     fn name(&self) -> &'static str;
 
     /// The sizes of the model it learns.
-    fn spec(&self) -> &RamSpec;
+    fn spec(&self) -> &RamSpec {
+        self.counts().spec()
+    }
 
     /// Adds one transition with weight `weight` (1 for a plain sample) to the counts.
     /// Invalid input returns an error and leaves the learner untouched.
@@ -42,14 +45,26 @@ pub trait Learner {
     /// Re-estimates the model from the counts and re-plans, warm-started.
     fn update(&mut self) -> UpdateStats;
 
+    /// The planning state of the last update (values, greedy policy).
+    fn plan(&self) -> &PlanState;
+
+    /// The known-ness `c_sa` in `[0, 1]` of every state-action (`S x A`) that planning used.
+    fn known_pairs(&self) -> &[f64];
+
     /// The greedy action of every state (from the last update).
-    fn policy(&self) -> &[ActionId];
+    fn policy(&self) -> &[ActionId] {
+        &self.plan().policy
+    }
 
     /// The optimistic state values of the last update.
-    fn values(&self) -> &[f64];
+    fn values(&self) -> &[f64] {
+        &self.plan().values
+    }
 
-    /// Per-state known-ness in `[0, 1]` (the mean over actions of the known fraction).
-    fn knownness(&self) -> Vec<f64>;
+    /// Per-state known-ness in `[0, 1]`: the mean of `c_sa` over actions.
+    fn knownness(&self) -> Vec<f64> {
+        mean_over_actions(self.known_pairs(), self.spec().n_actions)
+    }
 
     /// The most likely type of every state (for Rmax, which has no types: all 0).
     fn types(&self) -> Vec<u32>;

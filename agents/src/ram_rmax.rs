@@ -8,9 +8,8 @@
 use crate::counts::CountTable;
 use crate::error::RamError;
 use crate::learner::{Learner, UpdateStats};
-use crate::plan_state::{mean_over_actions, normalise_row, PlanState};
+use crate::plan_state::{normalise_row, PlanState};
 use crate::planner::ValueIteration;
-use crate::ram::{ActionId, RamSpec};
 use crate::task::EnvSpec;
 use crate::transition::Transition;
 use serde::{Deserialize, Serialize};
@@ -103,10 +102,6 @@ impl Learner for RamRmax {
         "ram_rmax_oracle"
     }
 
-    fn spec(&self) -> &RamSpec {
-        self.counts.spec()
-    }
-
     fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
         self.counts.observe(t, weight)?;
         let spec = *self.counts.spec();
@@ -164,20 +159,12 @@ impl Learner for RamRmax {
         }
     }
 
-    fn policy(&self) -> &[ActionId] {
-        &self.plan.policy
+    fn plan(&self) -> &PlanState {
+        &self.plan
     }
 
-    fn values(&self) -> &[f64] {
-        &self.plan.values
-    }
-
-    fn knownness(&self) -> Vec<f64> {
-        let na = self.counts.spec().n_actions;
-        let known: Vec<f64> = (0..self.types.len() * na)
-            .map(|sa| self.known_type[self.types[sa / na] as usize * na + sa % na] as u8 as f64)
-            .collect();
-        mean_over_actions(&known, na)
+    fn known_pairs(&self) -> &[f64] {
+        &self.known
     }
 
     fn types(&self) -> Vec<u32> {

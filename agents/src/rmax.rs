@@ -8,9 +8,8 @@
 use crate::counts::CountTable;
 use crate::error::RamError;
 use crate::learner::{Learner, UpdateStats};
-use crate::plan_state::{mean_over_actions, normalise_row, PlanState};
+use crate::plan_state::{normalise_row, PlanState};
 use crate::planner::ValueIteration;
-use crate::ram::{ActionId, RamSpec};
 use crate::task::EnvSpec;
 use crate::transition::Transition;
 use serde::{Deserialize, Serialize};
@@ -66,10 +65,6 @@ impl Learner for Rmax {
         "rmax"
     }
 
-    fn spec(&self) -> &RamSpec {
-        self.counts.spec()
-    }
-
     fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
         self.counts.observe(t, weight)?;
         let (s, a) = (t.state as usize, t.action as usize);
@@ -118,16 +113,12 @@ impl Learner for Rmax {
         }
     }
 
-    fn policy(&self) -> &[ActionId] {
-        &self.plan.policy
+    fn plan(&self) -> &PlanState {
+        &self.plan
     }
 
-    fn values(&self) -> &[f64] {
-        &self.plan.values
-    }
-
-    fn knownness(&self) -> Vec<f64> {
-        mean_over_actions(&self.known, self.counts.spec().n_actions)
+    fn known_pairs(&self) -> &[f64] {
+        &self.known
     }
 
     fn types(&self) -> Vec<u32> {

@@ -39,9 +39,8 @@
 use crate::counts::CountTable;
 use crate::error::RamError;
 use crate::learner::{Learner, UpdateStats};
-use crate::plan_state::{mean_over_actions, PlanState};
+use crate::plan_state::PlanState;
 use crate::planner::ValueIteration;
-use crate::ram::{ActionId, RamSpec};
 use crate::seeding::{farthest_first, smoothed_law, state_total};
 use crate::task::EnvSpec;
 use crate::transition::Transition;
@@ -391,10 +390,6 @@ impl Learner for ScRmax {
         "sc_rmax"
     }
 
-    fn spec(&self) -> &RamSpec {
-        self.counts.spec()
-    }
-
     fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
         self.counts.observe(t, weight)
     }
@@ -431,16 +426,12 @@ impl Learner for ScRmax {
         }
     }
 
-    fn policy(&self) -> &[ActionId] {
-        &self.plan.policy
+    fn plan(&self) -> &PlanState {
+        &self.plan
     }
 
-    fn values(&self) -> &[f64] {
-        &self.plan.values
-    }
-
-    fn knownness(&self) -> Vec<f64> {
-        mean_over_actions(&self.known, self.counts.spec().n_actions)
+    fn known_pairs(&self) -> &[f64] {
+        &self.known
     }
 
     fn types(&self) -> Vec<u32> {

@@ -39,9 +39,8 @@ use crate::counts::CountTable;
 use crate::crp::{CrpClustering, CrpConfig, UNASSIGNED};
 use crate::error::RamError;
 use crate::learner::{Learner, UpdateStats};
-use crate::plan_state::{mean_over_actions, PlanState};
+use crate::plan_state::PlanState;
 use crate::planner::ValueIteration;
-use crate::ram::{ActionId, RamSpec};
 use crate::task::EnvSpec;
 use crate::transition::Transition;
 use serde::{Deserialize, Serialize};
@@ -200,10 +199,6 @@ impl Learner for ScRmaxAuto {
         "sc_rmax_auto"
     }
 
-    fn spec(&self) -> &RamSpec {
-        self.counts.spec()
-    }
-
     fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
         self.counts.observe(t, weight)?;
         self.changed[t.state as usize] = true;
@@ -239,16 +234,12 @@ impl Learner for ScRmaxAuto {
         }
     }
 
-    fn policy(&self) -> &[ActionId] {
-        &self.plan.policy
+    fn plan(&self) -> &PlanState {
+        &self.plan
     }
 
-    fn values(&self) -> &[f64] {
-        &self.plan.values
-    }
-
-    fn knownness(&self) -> Vec<f64> {
-        mean_over_actions(&self.known, self.counts.spec().n_actions)
+    fn known_pairs(&self) -> &[f64] {
+        &self.known
     }
 
     /// A state without data gets the largest type (the CRP's most likely table for it), or 0

@@ -342,7 +342,7 @@ mod tests {
     fn entry(i: u64) -> Entry {
         Entry {
             t_ms: i,
-            kind: if i % 3 == 0 {
+            kind: if i.is_multiple_of(3) {
                 EntryKind::Policy
             } else {
                 EntryKind::Transitions
@@ -362,7 +362,10 @@ mod tests {
             w.append(&entry(i)).unwrap();
         }
         w.sync().unwrap();
-        assert!(LogWriter::create(&path, &header(), false).is_err(), "overwrote");
+        assert!(
+            LogWriter::create(&path, &header(), false).is_err(),
+            "overwrote"
+        );
         let bytes = std::fs::read(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
         bytes
@@ -395,7 +398,11 @@ mod tests {
             let (prefix, torn, end) = read_all(&bytes[..cut]).unwrap();
             assert!(prefix.len() < full.len(), "cut {cut}");
             assert_eq!(prefix[..], full[..prefix.len()], "cut {cut}");
-            assert_eq!(end + torn, cut as u64, "cut {cut}: every byte is a frame or the torn tail");
+            assert_eq!(
+                end + torn,
+                cut as u64,
+                "cut {cut}: every byte is a frame or the torn tail"
+            );
         }
     }
 
@@ -406,7 +413,10 @@ mod tests {
         let err = read_all(&bytes).unwrap_err();
         assert!(matches!(err, LogError::IncompatibleVersion { got: 7, .. }));
         let msg = err.to_string();
-        assert!(msg.contains("version 7") && msg.contains("reads version 1"), "{msg}");
+        assert!(
+            msg.contains("version 7") && msg.contains("reads version 1"),
+            "{msg}"
+        );
         assert!(matches!(
             read_all(b"NOTALOG!\x01\x00"),
             Err(LogError::NotALog(_))

@@ -9,8 +9,8 @@ use agents::Transition;
 use common::{snakectl, Cluster};
 use deploy::children::{free_port, ChildProc};
 use keyexprs::{
-    encode, EStop, FleetKeys, Mode, PackedTransitions, Policy, Role, Source, TransitionBatch,
-    ZenohArgs, SCHEMA_VERSION,
+    encode, robot::EStop, FleetKeys, Mode, PackedTransitions, Policy, Role, Source,
+    TransitionBatch, ZenohArgs, SCHEMA_VERSION,
 };
 use rand::distr::{Alphanumeric, SampleString};
 use std::borrow::Cow;
@@ -128,12 +128,17 @@ fn worker_versions(c: &Cluster, name: &str) -> Vec<u64> {
 }
 
 /// Receives on `key` for `wait`; returns how many samples arrived.
-async fn count_received(sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>, wait: Duration) -> usize {
+async fn count_received(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    wait: Duration,
+) -> usize {
     let mut n = 0;
     let deadline = Instant::now() + wait;
-    while let Ok(Ok(_)) =
-        tokio::time::timeout(deadline.saturating_duration_since(Instant::now()), sub.recv_async())
-            .await
+    while let Ok(Ok(_)) = tokio::time::timeout(
+        deadline.saturating_duration_since(Instant::now()),
+        sub.recv_async(),
+    )
+    .await
     {
         n += 1;
     }
@@ -212,14 +217,16 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
         &["--id", "w0", "--rate", "500", "--envs", "2"],
     );
     // The watcher may read: it sees the learner's policies through policy/latest.
-    let first = c.wait_policy(Duration::from_secs(30), |p| p.version >= 2).await;
+    let first = c
+        .wait_policy(Duration::from_secs(30), |p| p.version >= 2)
+        .await;
     assert!(first.sim_transitions > 0);
     c.wait_alive(Role::Sim, "w0", Duration::from_secs(10)).await;
 
     // Wrong or missing credentials: no session at all.
     for (user, pw) in [("sim", "not-the-password"), ("nobody", "x")] {
-        let opened = tokio::time::timeout(Duration::from_secs(10), session_as(&endpoint, user, pw))
-            .await;
+        let opened =
+            tokio::time::timeout(Duration::from_secs(10), session_as(&endpoint, user, pw)).await;
         assert!(
             !matches!(opened, Ok(Ok(_))),
             "{user} opened a session with a wrong password"
@@ -227,12 +234,19 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
     }
 
     let keys = FleetKeys::new(FLEET).unwrap();
-    let sim = session_as(&endpoint, "sim", creds.password("sim")).await.unwrap();
+    let sim = session_as(&endpoint, "sim", creds.password("sim"))
+        .await
+        .unwrap();
     let forbidden = 1_000_000_000;
     // A watcher and a sim worker try to publish a policy; a watcher tries sim transitions;
     // a sim worker tries real ones.
-    c.session.put(keys.policy(), forged_policy(forbidden)).await.unwrap();
-    sim.put(keys.policy(), forged_policy(forbidden + 1)).await.unwrap();
+    c.session
+        .put(keys.policy(), forged_policy(forbidden))
+        .await
+        .unwrap();
+    sim.put(keys.policy(), forged_policy(forbidden + 1))
+        .await
+        .unwrap();
     c.session
         .put(
             keys.transitions(Source::Sim, "intruder").unwrap(),
@@ -248,12 +262,18 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
     .unwrap();
 
     // The e-stop reaches a robot only, and only from an operator.
-    let robot = session_as(&endpoint, "robot", creds.password("robot")).await.unwrap();
+    let robot = session_as(&endpoint, "robot", creds.password("robot"))
+        .await
+        .unwrap();
     let operator = session_as(&endpoint, "operator", creds.password("operator"))
         .await
         .unwrap();
     let robot_sub = robot.declare_subscriber(keys.estop()).await.unwrap();
-    let watcher_sub = c.session.declare_subscriber(keys.estop()).await.unwrap();
+    // Another session: a session's own puts reach its own subscribers without the router.
+    let watcher2 = session_as(&endpoint, "watcher", creds.password("watcher"))
+        .await
+        .unwrap();
+    let watcher_sub = watcher2.declare_subscriber(keys.estop()).await.unwrap();
     tokio::time::sleep(Duration::from_millis(500)).await;
     let estop = serde_json::to_vec(&EStop {
         schema_version: SCHEMA_VERSION,
@@ -269,7 +289,10 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
         "an e-stop from a non-operator reached the robot"
     );
     operator.put(keys.estop(), estop).await.unwrap();
-    assert_eq!(count_received(&robot_sub, Duration::from_millis(1000)).await, 1);
+    assert_eq!(
+        count_received(&robot_sub, Duration::from_millis(1000)).await,
+        1
+    );
     assert_eq!(
         count_received(&watcher_sub, Duration::ZERO).await,
         0,
@@ -287,7 +310,10 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
         .await
         .unwrap();
     let allowed = 2_000_000_000;
-    learner_user.put(keys.policy(), forged_policy(allowed)).await.unwrap();
+    learner_user
+        .put(keys.policy(), forged_policy(allowed))
+        .await
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(10);
     while !worker_versions(&c, "w0").contains(&allowed) {
         assert!(
@@ -308,7 +334,10 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
     assert!(per["w0"].as_u64().unwrap() > 0);
     assert_eq!(per["control"].as_u64(), Some(FORGED_TRANSITIONS as u64));
     for intruder in ["intruder", "intruder2"] {
-        assert!(!per.contains_key(intruder), "{intruder}'s transitions reached the learner");
+        assert!(
+            !per.contains_key(intruder),
+            "{intruder}'s transitions reached the learner"
+        );
     }
     assert_eq!(l["real_transitions"], 0);
     assert_eq!(l["rejected"]["malformed"], 0);

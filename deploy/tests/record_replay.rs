@@ -12,7 +12,9 @@ use std::path::Path;
 use std::time::Duration;
 
 fn checkpoint(path: &str) -> Checkpoint {
-    Checkpoint::load(Path::new(path)).unwrap().expect("checkpoint written")
+    Checkpoint::load(Path::new(path))
+        .unwrap()
+        .expect("checkpoint written")
 }
 
 /// The fields that must agree between the recorded learner and a replay.
@@ -60,7 +62,12 @@ async fn a_replayed_recording_reproduces_the_recorded_counts_exactly() {
     let mut replay = ChildProc::spawn(
         "replay",
         snakectl(),
-        &["replay".into(), log.clone(), "--checkpoint".into(), fresh_ckpt.clone()],
+        &[
+            "replay".into(),
+            log.clone(),
+            "--checkpoint".into(),
+            fresh_ckpt.clone(),
+        ],
         &c.dir,
     )
     .unwrap();

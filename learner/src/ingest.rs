@@ -142,14 +142,6 @@ impl IngestState {
             workers: HashMap::new(),
         }
     }
-
-    /// The counts the agent learns from: `n = n_sim + w_real n_real`.
-    pub fn merged(&self, real_weight: f64) -> Result<CountTable, RamError> {
-        CountTable::merge_weighted(
-            *self.sim.spec(),
-            &[(&self.sim, 1.0), (&self.real, real_weight)],
-        )
-    }
 }
 
 /// Folds batches into an [`IngestState`].
@@ -512,7 +504,12 @@ mod tests {
             .unwrap();
         assert_eq!(ing.state().real.total(), 1.0);
         assert_eq!(ing.state().sim.total(), 1.0);
-        assert_eq!(ing.state().merged(4.0).unwrap().get(2, 1, 1), 5.0);
+        let rule = crate::sim_to_real::SimToReal {
+            prior_strength: f64::INFINITY,
+            real_weight: 4.0,
+        };
+        let st = ing.state();
+        assert_eq!(rule.merge(&st.sim, &st.real).unwrap().get(2, 1, 1), 5.0);
     }
 
     #[test]

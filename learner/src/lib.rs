@@ -10,6 +10,7 @@
 //! as a library call, for the ingest benchmark.
 
 pub mod checkpoint;
+pub mod curve;
 pub mod ingest;
 pub mod ledger;
 pub mod node;

@@ -14,6 +14,7 @@
 use crate::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
 use crate::ingest::{IngestConfig, Ingestor};
 use crate::plan::{PlanRequest, Planner};
+use crate::sim_to_real::SimToReal;
 use agents::planner::ValueIteration;
 use agents::{AnyLearner, LearnerKind, LearnerParams};
 use anyhow::Context;
@@ -63,10 +64,15 @@ pub struct LearnerArgs {
     /// Value-iteration tolerance.
     #[arg(long, default_value_t = 1e-4)]
     pub vi_tolerance: f64,
-    /// Weight w of a real transition in the agent's counts n = n_sim + w n_real. The default
-    /// 1 pools real and sim samples as equals; w > 1 lets scarce real data outweigh sim.
-    #[arg(long, default_value_t = 1.0)]
+    /// Weight w of one real transition in the agent's counts (see `learner::sim_to_real`):
+    /// n = min(1, c / N_sim) n_sim + w n_real per state-action.
+    #[arg(long, default_value_t = 2.0)]
     pub real_weight: f64,
+    /// c: once a state-action has real samples, the most pseudo-counts its sim data still
+    /// contributes, so that c / w real samples weigh as much as all the sim ones (pairs without
+    /// real data keep all their sim counts). `inf` pools sim and real as n_sim + w n_real.
+    #[arg(long, default_value_t = 20.0)]
+    pub sim_prior_strength: f64,
     /// Publish a new policy after this many new transitions...
     #[arg(long, default_value_t = 2000)]
     pub publish_every: u64,
@@ -86,6 +92,9 @@ pub struct LearnerArgs {
     /// Stop after this many seconds [default: run until SIGINT/SIGTERM].
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Write the learning curve here (curve.csv each stats period, curve.svg).
+    #[arg(long, value_name = "DIR")]
+    pub curve: Option<PathBuf>,
 }
 
 fn parse_kind(s: &str) -> Result<LearnerKind, String> {
@@ -140,6 +149,9 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     keyexprs::check_segment("node id", &args.id)?;
     agents::counts::check_weight(args.real_weight).context("--real-weight")?;
+    if args.sim_prior_strength.is_nan() || args.sim_prior_strength <= 0.0 {
+        anyhow::bail!("--sim-prior-strength must be positive (inf for plain pooling)");
+    }
     let spec = args.env.spec()?;
     let env_hash = keyexprs::env_hash(&spec);
     let cfg = IngestConfig {
@@ -241,6 +253,10 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
             .name("planner".into())
             .spawn(move || plan_loop(planner, plan_rx, publisher, &shared, keep_agent))?
     };
+    let curve = match &args.curve {
+        Some(dir) => Some(crate::curve::Curve::start(&session, &keys, dir)?),
+        None => None,
+    };
     let stop = Arc::new(AtomicBool::new(false));
     let ingest = IngestLoop {
         ingestor,
@@ -253,6 +269,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         started,
         env_hash,
         saved: (u64::MAX, u64::MAX),
+        curve,
     };
     let ingesting = {
         let stop = stop.clone();
@@ -272,6 +289,9 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         .map_err(|_| anyhow::anyhow!("planner thread panicked"))?;
     ingest.durable_ack(planner.version(), Some(planner.agent().clone()))?;
     ingest.publish_stats(ingest.total() as f64 / started.elapsed().as_secs_f64());
+    if let Some(c) = &ingest.curve {
+        c.plot()?;
+    }
     answering.abort();
     let summary = ingest.summary(planner.version());
     session.close().await.map_err(anyhow::Error::from_boxed)?;
@@ -373,6 +393,8 @@ struct IngestLoop {
     env_hash: u64,
     /// `(batches, version)` at the last checkpoint.
     saved: (u64, u64),
+    /// The learning-curve writer (`--curve`).
+    curve: Option<crate::curve::Curve>,
 }
 
 impl IngestLoop {
@@ -454,7 +476,11 @@ impl IngestLoop {
         };
         let s = self.ingestor.state();
         let req = PlanRequest {
-            counts: s.merged(self.args.real_weight)?,
+            counts: SimToReal {
+                prior_strength: self.args.sim_prior_strength,
+                real_weight: self.args.real_weight,
+            }
+            .merge(&s.sim, &s.real)?,
             sim_transitions: s.sim_transitions,
             real_transitions: s.real_transitions,
         };
@@ -525,11 +551,15 @@ impl IngestLoop {
     }
 
     fn publish_stats(&self, rate: f64) {
+        let stats = self.stats(rate);
+        if let Some(Err(e)) = self.curve.as_ref().map(|c| c.record(&stats)) {
+            tracing::warn!("writing the learning curve failed: {e:#}");
+        }
         let sent = self
             .keys
             .stats(Role::Learner, &self.args.id)
             .map_err(anyhow::Error::from)
-            .and_then(|key| Ok((key, to_json(&self.stats(rate))?)))
+            .and_then(|key| Ok((key, to_json(&stats)?)))
             .and_then(|(key, json)| {
                 self.session
                     .put(key, json)

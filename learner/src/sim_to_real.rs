@@ -1,20 +1,22 @@
-//! How real data corrects what simulation taught: the sim counts are a prior of bounded
-//! strength, and real evidence outweighs it as it arrives.
+//! How real data corrects what simulation taught: once a state-action has real samples, its
+//! sim counts become a prior of bounded strength, and real evidence outweighs it as it arrives.
 //!
 //! For every state-action `(s, a)` with `N_sim = sum_o n_sim[s][a][o]` sim samples and
-//! `n_real[s][a][o]` real ones, the counts handed to the agent are
+//! `N_real` real ones, the counts handed to the agent are
 //!
 //! ```text
-//! n[s][a][o] = min(1, c / N_sim) * n_sim[s][a][o]  +  w * n_real[s][a][o]
+//! n[s][a][o] = n_sim[s][a][o]                                   if N_real = 0
+//!            = min(1, c / N_sim) * n_sim[s][a][o] + w * n_real[s][a][o]   otherwise
 //! ```
 //!
 //! i.e. the posterior of a Dirichlet prior centred on the sim's outcome frequencies with at
 //! most `c` pseudo-counts (`prior_strength`), updated by the real counts weighted `w`
 //! (`real_weight`). The sim's share of the estimate, `c / (c + w N_real)`, falls as real
 //! samples of `(s, a)` come in, so however many sim samples there are, `c / w` real samples
-//! carry as much weight as all of them; known-ness from sim alone is capped at `c` per
-//! state-action (per type-action, SC-Rmax still pools the states of a type). With
-//! `c = infinity` this is the plain pooling `n_sim + w n_real` of `IngestState::merged`.
+//! carry as much weight as all of them. A pair the robot has not tried keeps all its sim
+//! evidence: there is nothing to correct it with, and capping it would only throw away
+//! precision the simulation paid for. With `c = infinity` this is plain pooling
+//! `n_sim + w n_real`.
 
 use agents::{CountTable, RamError};
 
@@ -31,7 +33,13 @@ impl SimToReal {
     /// The planning counts from the sim and real tables (same sizes).
     pub fn merge(&self, sim: &CountTable, real: &CountTable) -> Result<CountTable, RamError> {
         agents::counts::check_weight(self.real_weight)?;
-        agents::counts::check_weight(self.prior_strength)?;
+        // `c = inf` is allowed (plain pooling); NaN and `c <= 0` are not.
+        if self.prior_strength.is_nan() {
+            return Err(RamError::NotFinite {
+                what: "sim prior strength",
+                value: self.prior_strength,
+            });
+        }
         if self.prior_strength <= 0.0 {
             return Err(RamError::NegativeWeight(self.prior_strength));
         }
@@ -40,7 +48,8 @@ impl SimToReal {
         let mut n = Vec::with_capacity(sim.as_slice().len());
         for (srow, rrow) in sim.as_slice().chunks(h).zip(real.as_slice().chunks(h)) {
             let n_sim: f64 = srow.iter().sum();
-            let scale = if n_sim > self.prior_strength {
+            let has_real = rrow.iter().any(|&r| r > 0.0);
+            let scale = if has_real && n_sim > self.prior_strength {
                 self.prior_strength / n_sim
             } else {
                 1.0
@@ -90,6 +99,21 @@ mod tests {
         // Pooled, the 1000 sim samples would still say outcome 0 with 97 %.
         let pooled = CountTable::merge_weighted(spec, &[(&sim, 1.0), (&real, 1.0)]).unwrap();
         assert!(pooled.get(0, 0, 0) / pooled.visits(0, 0) > 0.97);
+        // A pair the robot never tried keeps every sim count.
+        let untried = SimToReal {
+            prior_strength: 10.0,
+            real_weight: 1.0,
+        }
+        .merge(&sim, &CountTable::new(spec))
+        .unwrap();
+        assert_eq!(untried.row(0, 0), &[1000.0, 0.0]);
+        let plain = SimToReal {
+            prior_strength: f64::INFINITY,
+            real_weight: 1.0,
+        }
+        .merge(&sim, &real)
+        .unwrap();
+        assert_eq!(plain, pooled);
         assert!(SimToReal {
             prior_strength: f64::NAN,
             real_weight: 1.0

@@ -20,6 +20,7 @@ use crate::hardware::Hardware;
 use crate::journal::Journal;
 use crate::safety::SafetyLimits;
 use anyhow::Context;
+use keyexprs::presence::LearnerPresence;
 use keyexprs::robot::{BridgeStats, EStop, JournalStats, PoseMsg};
 use keyexprs::{
     decode, encode, from_json, to_json, Ack, FleetKeys, PackedTransitions, Policy, Role, Source,
@@ -29,13 +30,12 @@ use serde::Serialize;
 use sim::mdp::{snake_spec, SnakeGrid};
 use sim::{SimConfig, Terrain, TerrainType};
 use std::borrow::Cow;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
-use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
 /// What the bridge prints on stdout when it stops.
@@ -209,30 +209,10 @@ impl Bridge {
                     .map_err(anyhow::Error::from_boxed)?,
             );
         }
-        let learner_seen = Arc::new(AtomicU64::new(0));
-        let learners_alive = Arc::new(AtomicU64::new(0));
-        {
-            let (seen, alive) = (learner_seen.clone(), learners_alive.clone());
-            subs.push(
-                session
-                    .liveliness()
-                    .declare_subscriber(keys.alive_role(Role::Learner))
-                    .history(true)
-                    .callback(move |s| match s.kind() {
-                        SampleKind::Put => {
-                            alive.fetch_add(1, Ordering::AcqRel);
-                            seen.fetch_add(1, Ordering::AcqRel);
-                        }
-                        SampleKind::Delete => {
-                            let _ = alive.fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
-                                Some(n.saturating_sub(1))
-                            });
-                        }
-                    })
-                    .await
-                    .map_err(anyhow::Error::from_boxed)?,
-            );
-        }
+        let (learners, learner_watch) = LearnerPresence::watch(&session, &keys)
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        subs.push(learner_watch);
         fetch_latest_policy(&session, &keys, &inputs, &accept).await;
         spawn_local_estops(&cfg, &inputs)?;
 
@@ -280,8 +260,7 @@ impl Bridge {
             session: session.clone(),
             inputs: inputs.clone(),
             status: status.clone(),
-            learner_seen,
-            learners_alive,
+            learners,
             hardware: hardware_name,
             cfg: cfg.clone(),
             drain,
@@ -455,8 +434,7 @@ struct Courier {
     session: Session,
     inputs: Arc<Inputs>,
     status: Arc<Mutex<ControlStatus>>,
-    learner_seen: Arc<AtomicU64>,
-    learners_alive: Arc<AtomicU64>,
+    learners: LearnerPresence,
     hardware: &'static str,
     cfg: BridgeConfig,
     drain: Duration,
@@ -488,7 +466,7 @@ impl Courier {
         let resend_after = Duration::from_millis(self.cfg.resend_after_ms);
         let stats_every = Duration::from_millis(self.cfg.stats_interval_ms.max(10));
         let mut last_stats = Instant::now();
-        let mut seen = self.learner_seen.load(Ordering::Acquire);
+        let mut seen = self.learners.appearances();
         let mut drain_until: Option<Instant> = None;
         loop {
             match self.fin_rx.recv_timeout(Duration::from_millis(10)) {
@@ -507,14 +485,14 @@ impl Courier {
             }
             self.take_acks()?;
             self.retry_held(&send)?;
-            let now_seen = self.learner_seen.load(Ordering::Acquire);
+            let now_seen = self.learners.appearances();
             let after = if now_seen != seen {
                 seen = now_seen;
                 Duration::ZERO
             } else {
                 resend_after
             };
-            if self.learners_alive.load(Ordering::Acquire) > 0 {
+            if self.learners.any_alive() {
                 for p in self.journal.due(Instant::now(), after) {
                     self.batches_resent += 1;
                     send(p);
@@ -656,7 +634,7 @@ impl Courier {
                 } else {
                     sum / episodes as f64
                 },
-                learner_alive: self.learners_alive.load(Ordering::Acquire) > 0,
+                learner_alive: self.learners.any_alive(),
             },
             hardware: self.hardware.to_owned(),
             safety: st.safety.state,

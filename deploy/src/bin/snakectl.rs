@@ -41,6 +41,10 @@ enum Command {
     Learner(LearnerArgs),
     /// Run a sim worker in the foreground (the same as the `sim-worker` binary).
     SimWorker(WorkerArgs),
+    /// Show each live node's rates, policy lag, drops, rejects, errors and safety state.
+    Top(deploy::top::TopArgs),
+    /// Run the fault suite: SIGKILLs, a cut link and hostile floods against a local cluster.
+    Faults(deploy::faults::FaultArgs),
     /// Record every transition batch and policy of a fleet to a .snakelog file.
     Record(deploy::record::RecordArgs),
     /// Feed a .snakelog recording into a learner (directly, or by publishing it).
@@ -64,12 +68,7 @@ enum Watch {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    keyexprs::logging::init("warn");
     match Cli::parse().command {
         Command::Up(args) => deploy::up::run(args).await.map(drop),
         Command::Watch {
@@ -89,6 +88,12 @@ async fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&s)?);
             Ok(())
         }
+        Command::Faults(args) => {
+            let report = deploy::faults::run(&args).await?;
+            anyhow::ensure!(report.pass, "the fault suite failed");
+            Ok(())
+        }
+        Command::Top(args) => deploy::top::run(&args).await,
         Command::Record(args) => print_json(&deploy::record::run(&args).await?),
         Command::Replay(args) => print_json(&deploy::replay::run(&args).await?),
     }
@@ -98,4 +103,13 @@ async fn main() -> anyhow::Result<()> {
 fn print_json(summary: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(summary)?);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_cli_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
+    }
 }

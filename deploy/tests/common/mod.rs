@@ -195,3 +195,17 @@ impl Cluster {
         self.dir.join(name).display().to_string()
     }
 }
+
+impl Cluster {
+    /// Waits (bounded) for `child` to exit successfully (no summary line expected).
+    pub fn finished_plain(&self, child: &mut deploy::children::ChildProc, limit: Duration) {
+        let status = child.wait_or_kill(limit);
+        let log = std::fs::read_to_string(self.dir.join(format!("{}.log", child.name)))
+            .unwrap_or_default();
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "{} did not exit cleanly ({status:?}): {log}",
+            child.name
+        );
+    }
+}

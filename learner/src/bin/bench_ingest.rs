@@ -57,12 +57,7 @@ const CHILD_TIMEOUT: Duration = Duration::from_secs(30);
 /// Measures the learner's ingestion over loopback Zenoh against raw Zenoh, the policy
 /// propagation latency and the learner's memory; see the module docs for the phases.
 #[derive(Parser)]
-#[command(
-    name = "bench-ingest",
-    version,
-    about,
-    args_conflicts_with_subcommands = true
-)]
+#[command(name = "bench-ingest", version, args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
     child: Option<ChildRole>,
@@ -100,7 +95,7 @@ struct BenchArgs {
     #[arg(long, default_value_t = 256)]
     window: u64,
     /// The learner's ack cadence, ms (the workers' flow control).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 5)]
     ack_interval_ms: u64,
     /// Seconds of load before the measurement window of each phase opens.
     #[arg(long, default_value_t = 2.0)]
@@ -136,15 +131,9 @@ struct RawCounts {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            // The workers' sessions open while the child is still starting: zenoh's warning
-            // that its scouting delay elapsed before the connection is expected here.
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "warn,zenoh::net::runtime::orchestrator=error".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    // The workers' sessions open while the child is still starting: zenoh's warning that
+    // its scouting delay elapsed before the connection is expected here.
+    keyexprs::logging::init("warn,zenoh::net::runtime::orchestrator=error");
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
@@ -278,24 +267,65 @@ fn rss_mb(pid: u32) -> anyhow::Result<f64> {
     Ok(kb / 1024.0)
 }
 
-/// The `q`-quantile of sorted values (nearest rank).
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
+/// Latencies in 1 us buckets up to 100 ms (the last bucket holds anything slower): quantiles
+/// to 1 us over a soak of any length in fixed memory.
+struct LatencyHistogram {
+    counts: Vec<u64>,
+    n: u64,
+    max_ms: f64,
+}
+
+impl LatencyHistogram {
+    const BUCKETS: usize = 100_000;
+
+    fn new() -> Self {
+        LatencyHistogram {
+            counts: vec![0; Self::BUCKETS],
+            n: 0,
+            max_ms: 0.0,
+        }
     }
-    let i = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[i]
+
+    fn add(&mut self, ms: f64) {
+        let us = (ms * 1e3).max(0.0) as usize;
+        self.counts[us.min(Self::BUCKETS - 1)] += 1;
+        self.n += 1;
+        self.max_ms = self.max_ms.max(ms);
+    }
+
+    /// The `q`-quantile (nearest rank), as the upper edge of its bucket, ms.
+    fn quantile(&self, q: f64) -> f64 {
+        let rank = ((q * self.n as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (us, &c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen >= rank {
+                return ((us + 1) as f64 * 1e-3).min(self.max_ms);
+            }
+        }
+        f64::NAN
+    }
 }
 
 /// What every worker of a phase shares with the bench.
-#[derive(Default)]
 struct Probe {
-    /// Policy propagation latencies (ms) seen while `recording`.
-    latencies_ms: Mutex<Vec<f64>>,
+    /// Policy propagation latencies seen while `recording`.
+    latencies: Mutex<LatencyHistogram>,
     /// Policies without a Zenoh timestamp (timestamping off on the publisher).
     untimestamped: AtomicU64,
     recording: AtomicBool,
     stop: AtomicBool,
+}
+
+impl Probe {
+    fn new() -> Self {
+        Probe {
+            latencies: Mutex::new(LatencyHistogram::new()),
+            untimestamped: AtomicU64::new(0),
+            recording: AtomicBool::new(false),
+            stop: AtomicBool::new(false),
+        }
+    }
 }
 
 /// One publishing worker: its session, its batches, and what it hears back.
@@ -363,10 +393,10 @@ impl Worker {
                         .map_or(0.0, |d| d.as_secs_f64() * 1e3);
                     if probe.recording.load(Ordering::Acquire) {
                         probe
-                            .latencies_ms
+                            .latencies
                             .lock()
                             .unwrap_or_else(|e| e.into_inner())
-                            .push(ms);
+                            .add(ms);
                     }
                 })
                 .await
@@ -459,7 +489,7 @@ fn grid_batches(seed: u64, n: usize) -> anyhow::Result<Vec<PackedTransitions<'st
         .collect())
 }
 
-/// Opens `n` workers, runs `publish` on each on its own thread; returns the workers' threads.
+/// Opens `n` workers connected to `endpoint`.
 async fn open_workers(
     n: usize,
     endpoint: &str,
@@ -476,6 +506,7 @@ async fn open_workers(
     Ok(out)
 }
 
+/// Runs [`Worker::publish`] of every worker on its own thread.
 fn start_publishing(
     workers: &[Arc<Worker>],
     window: Option<u64>,
@@ -505,6 +536,7 @@ fn stop_publishing(
     Ok(total)
 }
 
+/// Closes the workers' sessions (after [`stop_publishing`]).
 async fn close_workers(workers: Vec<Arc<Worker>>) -> anyhow::Result<()> {
     for w in workers {
         let w = Arc::into_inner(w).context("worker still shared")?;
@@ -513,7 +545,7 @@ async fn close_workers(workers: Vec<Arc<Worker>>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Waits (bounded) until `who`'s liveliness token is visible from `session`.
+/// Waits (bounded) until the liveliness token `key` is visible from `session`.
 async fn wait_alive(session: &Session, key: &str) -> anyhow::Result<()> {
     let deadline = Instant::now() + CHILD_TIMEOUT;
     loop {
@@ -598,7 +630,7 @@ struct SoakFigures {
     transitions_per_s: f64,
     window_s: f64,
     policies_published: u64,
-    latencies_ms: Vec<f64>,
+    latencies: LatencyHistogram,
     untimestamped: u64,
     rss_idle_mb: f64,
     rss_start_mb: f64,
@@ -652,7 +684,7 @@ async fn learner_soak(a: &BenchArgs, env_hash: u64, dir: &Path) -> anyhow::Resul
         .map(str::to_owned),
     );
     let child = ChildProc::spawn(&args)?;
-    let probe = Arc::new(Probe::default());
+    let probe = Arc::new(Probe::new());
     let workers = open_workers(a.workers, &endpoint, a.batch, env_hash, &probe).await?;
     let monitor = &workers[0].session;
     wait_alive(monitor, &keys.alive(Role::Learner, LEARNER_ID)?).await?;
@@ -718,16 +750,17 @@ async fn learner_soak(a: &BenchArgs, env_hash: u64, dir: &Path) -> anyhow::Resul
         summary.duplicates,
         summary.rejected
     );
-    let mut latencies_ms =
-        std::mem::take(&mut *probe.latencies_ms.lock().unwrap_or_else(|e| e.into_inner()));
-    latencies_ms.sort_by(f64::total_cmp);
+    let latencies = std::mem::replace(
+        &mut *probe.latencies.lock().unwrap_or_else(|e| e.into_inner()),
+        LatencyHistogram::new(),
+    );
     let window_s = end.uptime_s - first.uptime_s;
     Ok(SoakFigures {
         transitions_per_s: (end.sim_transitions - first.sim_transitions) as f64 / window_s,
         window_s,
         policies_published: end.policy_version - first.policy_version,
         final_policy_version: summary.policy_version,
-        latencies_ms,
+        latencies,
         untimestamped: probe.untimestamped.load(Ordering::Relaxed),
         rss_idle_mb,
         rss_start_mb,
@@ -757,7 +790,7 @@ async fn raw_zenoh(a: &BenchArgs, env_hash: u64) -> anyhow::Result<RawFigures> {
     args.extend(zenoh.to_cli());
     args.extend(["--duration".to_owned(), backstop.to_string()]);
     let child = ChildProc::spawn(&args)?;
-    let probe = Arc::new(Probe::default());
+    let probe = Arc::new(Probe::new());
     let workers = open_workers(a.workers, &endpoint, a.batch, env_hash, &probe).await?;
     let monitor = &workers[0].session;
     wait_alive(monitor, &keys.alive(Role::Watcher, RAW_SINK_ID)?).await?;
@@ -833,8 +866,8 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
 
     let raw_tps = raw.messages_per_s * a.batch as f64;
     let ratio = soak.transitions_per_s / raw_tps;
-    let lat = &soak.latencies_ms;
-    let (p50, p99, max) = (quantile(lat, 0.5), quantile(lat, 0.99), quantile(lat, 1.0));
+    let lat = &soak.latencies;
+    let (p50, p99, max) = (lat.quantile(0.5), lat.quantile(0.99), lat.max_ms);
     let meets = soak.transitions_per_s >= BAR_TRANSITIONS_PER_S;
     let rows: Vec<(&str, String)> = vec![
         (
@@ -885,7 +918,7 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
             "policy latency",
             format!(
                 "p50 {p50:.3} ms  p99 {p99:.3} ms  max {max:.3} ms  ({} samples)",
-                lat.len()
+                lat.n
             ),
         ),
         (
@@ -916,7 +949,7 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "latency_p50_ms": p50,
         "latency_p99_ms": p99,
         "latency_max_ms": max,
-        "latency_samples": lat.len(),
+        "latency_samples": lat.n,
         "rss_start_mb": soak.rss_start_mb,
         "rss_end_mb": soak.rss_end_mb,
         "rss_idle_mb": soak.rss_idle_mb,

@@ -89,12 +89,7 @@ fn pct(v: &mut [f64], q: f64) -> f64 {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    keyexprs::logging::init("warn");
     let cli = Cli::parse();
     let fleet = "bench";
     let port = std::net::TcpListener::bind("127.0.0.1:0")?

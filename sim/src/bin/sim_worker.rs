@@ -13,12 +13,7 @@ struct Cli {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    keyexprs::logging::init("info");
     let summary = run(Cli::parse().worker).await?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -25,6 +25,7 @@ pub use outbox::Outbox;
 use agents::{ActionId, Environment};
 use anyhow::Context;
 use clap::Args;
+use keyexprs::presence::LearnerPresence;
 use keyexprs::{
     decode, encode, Ack, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch,
     WireMessage, WorkerStats, ZenohArgs, SCHEMA_VERSION, STATS_ENCODING,
@@ -40,7 +41,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::bytes::ZBytes;
 use zenoh::qos::CongestionControl;
-use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
 /// Options of `sim-worker`.
@@ -167,28 +167,9 @@ pub async fn run(args: WorkerArgs) -> anyhow::Result<WorkerSummary> {
         .declare_token(keys.alive(Role::Sim, &args.id)?)
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    let learner_seen = Arc::new(AtomicU64::new(0));
-    let learners_alive = Arc::new(AtomicU64::new(0));
-    let _learner_watch = {
-        let (seen, alive) = (learner_seen.clone(), learners_alive.clone());
-        session
-            .liveliness()
-            .declare_subscriber(keys.alive_role(Role::Learner))
-            .history(true)
-            .callback(move |s| match s.kind() {
-                SampleKind::Put => {
-                    alive.fetch_add(1, Ordering::AcqRel);
-                    seen.fetch_add(1, Ordering::AcqRel);
-                }
-                SampleKind::Delete => {
-                    let _ = alive.fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
-                        Some(n.saturating_sub(1))
-                    });
-                }
-            })
-            .await
-            .map_err(anyhow::Error::from_boxed)?
-    };
+    let (learners, _learner_watch) = LearnerPresence::watch(&session, &keys)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     let _policy_sub = {
         let slot = slot.clone();
         session
@@ -236,8 +217,7 @@ pub async fn run(args: WorkerArgs) -> anyhow::Result<WorkerSummary> {
         session: session.clone(),
         slot,
         ack_rx,
-        learner_seen,
-        learners_alive,
+        learners,
         started,
         args: args.clone(),
     };
@@ -330,8 +310,7 @@ struct Actor {
     session: Session,
     slot: Arc<PolicySlot>,
     ack_rx: mpsc::Receiver<Ack>,
-    learner_seen: Arc<AtomicU64>,
-    learners_alive: Arc<AtomicU64>,
+    learners: LearnerPresence,
     started: Instant,
     args: WorkerArgs,
 }
@@ -353,7 +332,7 @@ impl Actor {
         let resend_after = Duration::from_millis(self.args.resend_after_ms);
         let batch_age = Duration::from_millis(self.args.batch_ms);
         let stats_every = Duration::from_millis(self.args.stats_interval_ms.max(10));
-        let mut learner_seen = self.learner_seen.load(Ordering::Acquire);
+        let mut learner_seen = self.learners.appearances();
         let mut last_stats = Instant::now();
         let mut credit = 0.0;
         let mut last_tick = Instant::now();
@@ -381,14 +360,14 @@ impl Actor {
                 self.flush(&send)?;
             }
             self.take_acks();
-            let seen = self.learner_seen.load(Ordering::Acquire);
+            let seen = self.learners.appearances();
             let after = if seen != learner_seen {
                 learner_seen = seen;
                 Duration::ZERO
             } else {
                 resend_after
             };
-            if self.learners_alive.load(Ordering::Acquire) > 0 {
+            if self.learners.any_alive() {
                 for p in self.outbox.due(Instant::now(), after) {
                     self.batches_resent += 1;
                     send(p);
@@ -528,7 +507,7 @@ impl Actor {
             } else {
                 self.recent.iter().sum::<f64>() / self.recent.len() as f64
             },
-            learner_alive: self.learners_alive.load(Ordering::Acquire) > 0,
+            learner_alive: self.learners.any_alive(),
         }
     }
 

@@ -1,0 +1,180 @@
+//! Hostile transition payloads for the fault suite and the decoder fuzz corpus: every kind the
+//! learner must refuse (and count) without touching its model. (The suite also replays
+//! batches already sent, byte for byte, which the learner must drop as duplicates.)
+//!
+//! Not here: a far-ahead sequence number on a *new* run id. The learner admits the first
+//! batch of an unknown run at any sequence number, so such a batch with valid transitions is
+//! folded; keeping unknown senders out is the access-control list's job (deploy/acl).
+
+use agents::{RamSpec, Transition};
+use keyexprs::{encode, PackedTransitions, Source, TransitionBatch, SCHEMA_VERSION};
+use rand::{Rng, RngCore};
+use std::borrow::Cow;
+
+/// One kind of hostile payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hostile {
+    /// Random bytes.
+    Garbage,
+    /// A well-formed batch cut short.
+    Truncated,
+    /// Another schema version.
+    WrongSchema,
+    /// Another environment spec.
+    WrongEnvHash,
+    /// Another fleet.
+    WrongFleet,
+    /// A state, action or outcome out of range.
+    OutOfRange,
+    /// A non-finite reward.
+    NanReward,
+    /// A worker id that is not a key segment.
+    BadWorkerId,
+    /// One megabyte of random bytes.
+    Oversize,
+}
+
+impl Hostile {
+    /// Every kind.
+    pub const ALL: [Hostile; 9] = [
+        Hostile::Garbage,
+        Hostile::Truncated,
+        Hostile::WrongSchema,
+        Hostile::WrongEnvHash,
+        Hostile::WrongFleet,
+        Hostile::OutOfRange,
+        Hostile::NanReward,
+        Hostile::BadWorkerId,
+        Hostile::Oversize,
+    ];
+
+    /// The name (the corpus file prefix).
+    pub fn name(self) -> &'static str {
+        match self {
+            Hostile::Garbage => "garbage",
+            Hostile::Truncated => "truncated",
+            Hostile::WrongSchema => "wrong_schema",
+            Hostile::WrongEnvHash => "wrong_env_hash",
+            Hostile::WrongFleet => "wrong_fleet",
+            Hostile::OutOfRange => "out_of_range",
+            Hostile::NanReward => "nan_reward",
+            Hostile::BadWorkerId => "bad_worker_id",
+            Hostile::Oversize => "oversize",
+        }
+    }
+}
+
+/// What hostile batches are built against.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// The fleet under attack.
+    pub fleet: String,
+    /// Its env-spec hash.
+    pub env_hash: u64,
+    /// Its model sizes.
+    pub spec: RamSpec,
+}
+
+impl Target {
+    /// A payload of `kind`.
+    pub fn payload(&self, kind: Hostile, rng: &mut impl Rng) -> Vec<u8> {
+        let random = |rng: &mut dyn RngCore, n: usize| {
+            let mut v = vec![0u8; n];
+            rng.fill_bytes(&mut v);
+            v
+        };
+        let n_states = self.spec.n_states as u32;
+        let good = |rng: &mut dyn RngCore| Transition {
+            state: rng.next_u32() % n_states,
+            action: (rng.next_u32() % self.spec.n_actions as u32) as u16,
+            outcome: (rng.next_u32() % self.spec.n_outcomes as u32) as u16,
+            reward: 0.0,
+        };
+        let mut ts: Vec<Transition> = (0..1 + rng.random_range(0..40))
+            .map(|_| good(rng))
+            .collect();
+        let mut b = TransitionBatch {
+            schema_version: SCHEMA_VERSION,
+            fleet: Cow::Borrowed(&self.fleet),
+            env_hash: self.env_hash,
+            source: if rng.random_bool(0.5) {
+                Source::Sim
+            } else {
+                Source::Real
+            },
+            worker_id: Cow::Owned(format!("hostile{}", rng.random_range(0..4))),
+            run_id: rng.next_u64(),
+            seq: 0,
+            low_water: 0,
+            policy_version: 0,
+            transitions: PackedTransitions::default(),
+        };
+        match kind {
+            Hostile::Garbage => {
+                let n = rng.random_range(0..512);
+                return random(rng, n);
+            }
+            Hostile::Oversize => return random(rng, 1 << 20),
+            Hostile::Truncated => {}
+            Hostile::WrongSchema => {
+                b.schema_version = SCHEMA_VERSION + 1 + rng.random_range(0..100)
+            }
+            Hostile::WrongEnvHash => b.env_hash = self.env_hash ^ 0xa5a5_5a5a_0ff0_f00f,
+            Hostile::WrongFleet => b.fleet = Cow::Owned(format!("{}-other", self.fleet)),
+            Hostile::OutOfRange => {
+                let i = rng.random_range(0..ts.len());
+                match rng.random_range(0..3) {
+                    0 => ts[i].state = n_states + rng.random_range(0..1000),
+                    1 => ts[i].action = self.spec.n_actions as u16,
+                    _ => ts[i].outcome = u16::MAX,
+                }
+            }
+            Hostile::NanReward => {
+                let i = rng.random_range(0..ts.len());
+                ts[i].reward = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY][i % 3];
+            }
+            Hostile::BadWorkerId => b.worker_id = Cow::Borrowed("../../learner"),
+        }
+        b.transitions = PackedTransitions::from_transitions(&ts);
+        let mut bytes = encode(&b).unwrap_or_default();
+        if kind == Hostile::Truncated {
+            bytes.truncate(rng.random_range(0..bytes.len().max(1)));
+        }
+        bytes
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use learner::{IngestConfig, Ingestor};
+    use rand::SeedableRng;
+
+    #[test]
+    fn every_hostile_kind_is_refused_and_leaves_the_counts_alone() {
+        let spec = RamSpec {
+            n_states: 16,
+            n_actions: 4,
+            n_outcomes: 5,
+        };
+        let t = Target {
+            fleet: "f".into(),
+            env_hash: 99,
+            spec,
+        };
+        let mut ing = Ingestor::new(IngestConfig {
+            fleet: "f".into(),
+            env_hash: 99,
+            spec,
+        });
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for kind in Hostile::ALL {
+            for _ in 0..50 {
+                let p = t.payload(kind, &mut rng);
+                assert!(ing.ingest(&p).is_err(), "{kind:?} accepted");
+            }
+        }
+        assert_eq!(ing.state().rejected.total(), 50 * Hostile::ALL.len() as u64);
+        assert_eq!(ing.state().sim.total() + ing.state().real.total(), 0.0);
+    }
+}
