@@ -288,7 +288,7 @@ impl SnakeBatch {
         let mut states = Vec::new();
         for (k, terrain) in terrains.into_iter().enumerate() {
             let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(seed, k as u64, 0));
-            let pose = start_pose(&cfg, &terrain, &mut rng);
+            let pose = start_pose(&cfg, terrain.cell_m(), &mut rng);
             states.push(discretise(&grid, &terrain, pose));
             world.add_snake(terrain, pose);
             rngs.push(rng);
@@ -393,7 +393,7 @@ impl SnakeBatch {
         let done = self.spec.task.terminal[next as usize];
         let state_after = if done {
             self.stats.episodes += 1;
-            let start = start_pose(cfg, &terrain, &mut self.rngs[k]);
+            let start = start_pose(cfg, terrain.cell_m(), &mut self.rngs[k]);
             self.world.reset_snake(k, start);
             discretise(&self.grid, &terrain, start)
         } else {
@@ -414,10 +414,11 @@ impl SnakeBatch {
 }
 
 /// The start pose: the start cell's centre and sector heading, jittered uniformly by up to
-/// `start_jitter` half-cells and `start_jitter` half-sectors.
-fn start_pose(cfg: &SimConfig, terrain: &Terrain, rng: &mut ChaCha8Rng) -> Pose2 {
+/// `start_jitter` half-cells and `start_jitter` half-sectors, on cells `cell_m` wide. The
+/// robot bridge's virtual robot starts the same way.
+pub fn start_pose(cfg: &SimConfig, cell_m: f64, rng: &mut ChaCha8Rng) -> Pose2 {
     let m = &cfg.mdp;
-    let c = terrain.cell_m();
+    let c = cell_m;
     let j = m.start_jitter;
     let mut u = || {
         if j > 0.0 {

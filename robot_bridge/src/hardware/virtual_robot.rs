@@ -11,13 +11,12 @@
 
 use super::{Actuation, Hardware, HardwareError};
 use agents::gait::{GaitParams, MotionPrimitive, N_LINKS};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sim::config::SurfaceParams;
 use sim::sensors::CurvatureSensor;
 use sim::{Drive, Pose2, SimConfig, SnakeWorld, Terrain};
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -139,7 +138,7 @@ impl VirtualRobot {
             Arc::new(Terrain::from_config(&cfg.terrain).map_err(|e| HardwareError(e.to_string()))?);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut world = SnakeWorld::new(&cfg);
-        let pose = start_pose(&cfg, &mut rng);
+        let pose = sim::mdp::start_pose(&cfg, cfg.terrain.cell_m, &mut rng);
         world.add_snake(terrain, pose);
         Ok(VirtualRobot {
             sensor: CurvatureSensor::new(cfg.sensor.noise_std_per_m, seed ^ 0x5EED),
@@ -157,25 +156,6 @@ impl VirtualRobot {
 
     fn steps(&self, period_s: f64) -> usize {
         (period_s / self.world.config().dt_s).round().max(1.0) as usize
-    }
-}
-
-/// The start cell's centre and heading, jittered like the sim MDP's start.
-fn start_pose(cfg: &SimConfig, rng: &mut ChaCha8Rng) -> Pose2 {
-    let m = &cfg.mdp;
-    let c = cfg.terrain.cell_m;
-    let j = m.start_jitter;
-    let mut u = || {
-        if j > 0.0 {
-            rng.random_range(-j..j)
-        } else {
-            0.0
-        }
-    };
-    Pose2 {
-        x: (m.start_cell[0] as f64 + 0.5 + 0.5 * u()) * c,
-        y: (m.start_cell[1] as f64 + 0.5 + 0.5 * u()) * c,
-        theta: m.start_heading as f64 * FRAC_PI_2 + FRAC_PI_4 * u(),
     }
 }
 
@@ -226,7 +206,7 @@ impl Hardware for VirtualRobot {
 
     fn reset_episode(&mut self) -> bool {
         let cfg = self.world.config().clone();
-        let pose = start_pose(&cfg, &mut self.rng);
+        let pose = sim::mdp::start_pose(&cfg, cfg.terrain.cell_m, &mut self.rng);
         self.world.reset_snake(0, pose);
         self.driving = None;
         true
