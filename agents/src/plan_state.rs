@@ -1,7 +1,8 @@
 //! What every learner keeps for planning: the backup tables, the stopping rule, and the
 //! warm-started values and greedy policy of the last update.
 
-use crate::planner::{Backup, PlanStats, ValueIteration};
+use crate::learner::UpdateStats;
+use crate::planner::{Backup, ValueIteration};
 use crate::ram::ActionId;
 use crate::task::EnvSpec;
 use serde::{Deserialize, Serialize};
@@ -33,15 +34,21 @@ impl PlanState {
         }
     }
 
-    /// Re-plans on `probs` (`S x A x H`) with known-ness `known` (`S x A`).
-    pub fn replan(&mut self, probs: &[f64], known: &[f64]) -> PlanStats {
-        self.backup.plan(
+    /// Re-plans on `probs` (`S x A x H`) with known-ness `known` (`S x A`): the planning half
+    /// of [`crate::Learner::update`], which spent `em_sweeps` on its model before.
+    pub fn replan(&mut self, probs: &[f64], known: &[f64], em_sweeps: usize) -> UpdateStats {
+        let p = self.backup.plan(
             &self.vi,
             probs,
             Some(known),
             &mut self.values,
             &mut self.policy,
-        )
+        );
+        UpdateStats {
+            em_sweeps,
+            plan_sweeps: p.sweeps,
+            residual: p.residual,
+        }
     }
 }
 

@@ -151,12 +151,7 @@ impl Learner for RamRmax {
                 normalise_row(row, &mut self.probs[sa * h..(sa + 1) * h]);
             }
         }
-        let p = self.plan.replan(&self.probs, &self.known);
-        UpdateStats {
-            em_sweeps: 0,
-            plan_sweeps: p.sweeps,
-            residual: p.residual,
-        }
+        self.plan.replan(&self.probs, &self.known, 0)
     }
 
     fn plan(&self) -> &PlanState {

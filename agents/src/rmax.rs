@@ -105,12 +105,7 @@ impl Learner for Rmax {
             let (s, a) = (sa / spec.n_actions, sa % spec.n_actions);
             normalise_row(self.counts.row(s, a), &mut self.probs[sa * h..(sa + 1) * h]);
         }
-        let p = self.plan.replan(&self.probs, &self.known);
-        UpdateStats {
-            em_sweeps: 0,
-            plan_sweeps: p.sweeps,
-            residual: p.residual,
-        }
+        self.plan.replan(&self.probs, &self.known, 0)
     }
 
     fn plan(&self) -> &PlanState {

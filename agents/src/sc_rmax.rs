@@ -418,12 +418,7 @@ impl Learner for ScRmax {
             self.em_sweep(self.cfg.damping);
         }
         self.refresh_model();
-        let p = self.plan.replan(&self.probs, &self.known);
-        UpdateStats {
-            em_sweeps,
-            plan_sweeps: p.sweeps,
-            residual: p.residual,
-        }
+        self.plan.replan(&self.probs, &self.known, em_sweeps)
     }
 
     fn plan(&self) -> &PlanState {

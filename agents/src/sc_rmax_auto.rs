@@ -226,12 +226,7 @@ impl Learner for ScRmaxAuto {
         self.updates += 1;
         let em_sweeps = self.recluster();
         self.refresh_model();
-        let p = self.plan.replan(&self.probs, &self.known);
-        UpdateStats {
-            em_sweeps,
-            plan_sweeps: p.sweeps,
-            residual: p.residual,
-        }
+        self.plan.replan(&self.probs, &self.known, em_sweeps)
     }
 
     fn plan(&self) -> &PlanState {

@@ -1,9 +1,12 @@
 //! SC-Rmax learning the number of types: the CRP clustering's moves, its invariants, and the
 //! learner built on it.
 
+mod common;
+
+use common::short_run;
+
 use agents::any_learner::{AnyLearner, Clusters, LearnerKind, LearnerParams};
 use agents::crp::{CrpClustering, CrpConfig, UNASSIGNED};
-use agents::experiment::{run_grid, RunConfig};
 use agents::grid::{GridConfig, GridWorld};
 use agents::metrics::adjusted_rand_index;
 use agents::planner::ValueIteration;
@@ -187,36 +190,13 @@ fn moves_never_lower_the_posterior() {
     }
 }
 
-fn run(kind: LearnerKind, seed: u64, steps: usize) -> agents::experiment::RunTrace {
-    let cfg = RunConfig {
-        steps,
-        eval_every: 500,
-        epsilon_model: 0.2,
-        epsilon_policy: 0.1,
-        params: LearnerParams {
-            m: 46.0,
-            n_types: 3,
-            seed,
-            vi: ValueIteration {
-                tolerance: 1e-4,
-                max_sweeps: 10_000,
-            },
-        },
-    };
-    let grid = GridConfig {
-        seed,
-        ..GridConfig::default()
-    };
-    run_grid(kind, grid, &cfg, &|_| {}).unwrap()
-}
-
 #[test]
 fn auto_is_deterministic_for_a_seed_and_learns_the_model_faster_than_rmax() {
-    let a = run(LearnerKind::ScRmaxAuto, 4, 8000);
-    let b = run(LearnerKind::ScRmaxAuto, 4, 8000);
+    let a = short_run(LearnerKind::ScRmaxAuto, 4, 8000);
+    let b = short_run(LearnerKind::ScRmaxAuto, 4, 8000);
     assert_eq!(a, b);
     assert_eq!(a.final_n_types, 3);
-    let rmax = run(LearnerKind::Rmax, 4, 8000);
+    let rmax = short_run(LearnerKind::Rmax, 4, 8000);
     let (auto_err, rmax_err) = (
         a.model_error.last().unwrap(),
         rmax.model_error.last().unwrap(),

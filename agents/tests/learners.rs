@@ -1,7 +1,10 @@
 //! Behaviour of the three learners and the planner, on small hand-made and planted models.
 
+mod common;
+
+use common::short_run;
+
 use agents::any_learner::{AnyLearner, LearnerKind, LearnerParams};
-use agents::experiment::{run_grid, RunConfig};
 use agents::grid::{GridConfig, GridWorld};
 use agents::metrics::adjusted_rand_index;
 use agents::planner::{Backup, ValueIteration};
@@ -163,34 +166,6 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
     }
     assert!(AnyLearner::new(LearnerKind::Oracle, grid.spec(), &params, None).is_err());
     assert!(AnyLearner::new(LearnerKind::Oracle, grid.spec(), &params, Some(&[0, 1])).is_err());
-}
-
-fn short_run(kind: LearnerKind, seed: u64, steps: usize) -> agents::experiment::RunTrace {
-    let cfg = RunConfig {
-        steps,
-        eval_every: 500,
-        epsilon_model: 0.2,
-        epsilon_policy: 0.1,
-        params: LearnerParams {
-            m: 46.0,
-            n_types: 3,
-            seed,
-            vi: ValueIteration {
-                tolerance: 1e-4,
-                max_sweeps: 10_000,
-            },
-        },
-    };
-    run_grid(
-        kind,
-        GridConfig {
-            seed,
-            ..GridConfig::default()
-        },
-        &cfg,
-        &|_| {},
-    )
-    .unwrap()
 }
 
 #[test]

@@ -1,41 +1,90 @@
-//! `snakectl faults`: the fault suite. A local cluster (the router in this process, a learner
-//! with a checkpoint and three sim workers as child processes, one of them behind a
-//! [`Proxy`]) runs while a seeded schedule injects one fault at a time:
+//! `snakectl faults`: the fault suite. A local cluster of real processes runs the snake MDP
+//! while a seeded schedule injects one fault at a time:
 //!
-//! - **kill**: SIGKILL the learner or a worker at a random time, restart it after a pause;
-//! - **cut**: cut the proxied worker off from the learner for 1-4 s;
-//! - **flood**: a burst of hostile payloads ([`crate::flood`]) and exact replays of batches
-//!   already sent, on the transition keys.
+//! ```text
+//!   w0, w1 ──────────────────┐
+//!   w2 ───────┐               ▼
+//!   robot ────┴─▶ proxy ──▶ edge router ──▶ tap router (this process) ◀── learner
+//!   bridge "pi"  (cut)      (child, killed)   reference Ingestor          (checkpoint)
+//! ```
 //!
-//! The router's own subscriber feeds a *reference* [`Ingestor`] with every payload routed:
-//! the learner that never crashes. At the end (workers drained, learner stopped) the report
-//! compares the learner's final checkpoint against it and against every acknowledgement
-//! seen on the wire:
+//! - **kill_learner**, **kill_worker**, **kill_bridge**, **kill_router**: SIGKILL the
+//!   learner, a sim worker (`w0`..`w2`), the robot bridge (the virtual robot, its journal in
+//!   `<dir>/pi-journal`) or the edge router at a random time; restart it after a pause
+//!   (the learner from its checkpoint, the bridge on the same journal);
+//! - **kill_bridge_cut**: cut the bridge off for 2.5-4 s (longer than a motion primitive),
+//!   SIGKILL it, restore the link, restart it: the transitions it made while cut off exist
+//!   only in its journal, and the new process must deliver them (one fault at a time would
+//!   otherwise never leave the journal anything the learner lacks);
+//! - **cut**: the proxy cuts the robot bridge and `w2` off from the learner for 1-4 s (`w2`
+//!   stays behind the proxy with the robot: the cut then tests both resend paths, the
+//!   sim worker's in-memory outbox and the robot's journal, and recovery waits for both);
+//! - **flood**: a burst of hostile payloads ([`crate::flood`], built against the suite's
+//!   snake MDP, so out-of-range and NaN batches pass the env-hash check and reach the
+//!   transition checks) and exact replays of batches already sent, on the sim and real
+//!   transition keys.
 //!
-//! - *acknowledged data lost*: per worker, transitions acknowledged (by any learner
-//!   incarnation) minus transitions in the final counts, when positive; must be 0;
-//! - *counted twice*: per count-table cell, final minus reference, when positive (every
-//!   transition adds one to one cell); must be 0;
+//! Faults come in rounds: each round is every kind once, in a seeded random order.
+//!
+//! **The tap.** The tap router's own subscriber feeds a *reference* [`Ingestor`] with every
+//! payload routed: the learner that never crashes. The learner connects to the tap router
+//! only, so whatever reaches the learner has passed the tap: its counts can never exceed the
+//! reference's unless something was counted twice. That is why the router that is killed is
+//! an *edge* router between the senders and the tap: killing it cuts every sender off at
+//! once and throws away the routing state they declared, while nothing can reach the learner
+//! behind the tap's back. The tap router itself is never killed (it is the reference; a
+//! learner and a tap reconnecting to a restarted router in some order could each miss
+//! batches the other folded, and the counted-twice check would no longer be sound), nor is
+//! the learner's own link to its router.
+//!
+//! At the end every sender drains (SIGTERM; the bridge waits up to 10 s for the acks of
+//! its whole journal), the learner checkpoints, and the report compares the learner's final
+//! checkpoint against the reference, every acknowledgement seen on the wire, and the
+//! robot's journal:
+//!
+//! - *acknowledged data lost*: per sender (sim workers and the robot), transitions
+//!   acknowledged (by any learner incarnation) minus transitions in the final counts, when
+//!   positive; must be 0;
+//! - *counted twice*: per cell of the sim and of the real count table, final minus
+//!   reference, when positive (every transition adds one to one cell); must be 0;
+//! - *real transitions lost*: the robot's journaled transitions minus its transitions in the
+//!   final counts; must be 0. Journaled: every robot batch the tap saw (the bridge journals
+//!   a batch before it publishes it) and every record in the journal files, read with
+//!   [`Journal`] after each SIGKILL of the bridge (before the restart) and after the drain.
+//!   An acknowledged record may be deleted, but only once the learner, behind the tap, had
+//!   it; and reading the files at each kill keeps the check independent of the restarted
+//!   bridge (one that skipped or lost its journal shows up here);
 //! - *learner panics*: `panicked` in any learner log, or a failed clean exit; must be 0;
-//! - *hostile transitions folded*: transitions of any sender but the suite's workers in the
-//!   final counts; must be 0;
-//! - *time to recover*: per fault, from its end (restart, restore, last hostile payload) to
-//!   the first sign of health: a policy resting on more transitions than the router had seen
-//!   at the restart (learner kill) or than any policy before (flood), an acknowledgement of the restarted run (worker kill), an acknowledgement of
-//!   transitions the cut worker sent after the restore (cut).
+//! - *hostile transitions folded*: transitions of any sender but the suite's in the final
+//!   counts; must be 0;
+//! - *time to recover*, per fault, from its end (restart, restore, last hostile payload) to
+//!   the first sign of health: a policy resting on more sim transitions than the tap had
+//!   seen at the restart (kill_learner) or than any policy before (flood); an
+//!   acknowledgement of the restarted worker's new run (kill_worker); an acknowledgement
+//!   taking a sender beyond what the tap had seen from it at the restart or restore, i.e. of
+//!   a transition sent after it: from the robot (kill_bridge, kill_bridge_cut: a new
+//!   transition or a journal record that never got out), from the robot and `w2` (cut),
+//!   from every sender (kill_router). The virtual robot runs in real time, one motion
+//!   primitive (one transition) about every 2 s: a recovery that waits for a new robot
+//!   transition takes up to that long (after a cut or a router kill the journal's resend
+//!   of what the robot did meanwhile usually comes first); the bound (`--recover-within`,
+//!   20 s) is ten primitives.
 
 use crate::children::{free_port, ChildProc};
 use crate::flood::{Hostile, Target};
 use crate::proxy::Proxy;
 use crate::router::open_router;
 use anyhow::Context;
-use keyexprs::{decode, Ack, FleetKeys, Policy, Source, ZenohArgs};
-use learner::{Checkpoint, IngestConfig, Ingestor};
+use keyexprs::{decode, Ack, FleetKeys, Policy, Source, TransitionBatch, ZenohArgs};
+use learner::{Checkpoint, IngestConfig, IngestOutcome, Ingestor};
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use robot_bridge::config::JournalConfig;
+use robot_bridge::journal::Journal;
 use serde::Serialize;
-use sim::worker::EnvArgs;
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use sim::worker::{EnvArgs, EnvKind};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -55,21 +104,31 @@ pub struct FaultArgs {
     /// A fault that shows no recovery within this long (s) is reported unrecovered.
     #[arg(long, default_value_t = 20.0)]
     pub recover_within: f64,
-    /// Where the nodes' logs and the checkpoint go [default: a new temp directory].
+    /// Where the nodes' logs, the checkpoint and the robot's journal go [default: a new
+    /// temp directory].
     #[arg(long, value_name = "DIR")]
     pub dir: Option<PathBuf>,
     /// Also write the report as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
     /// Instead of running: write the hostile-payload corpus (three of each kind but the
-    /// oversize one, against this suite's fleet and the default grid) to this directory.
+    /// oversize one, against this suite's fleet and environment) to this directory.
     #[arg(long, value_name = "DIR")]
     pub write_corpus: Option<PathBuf>,
 }
 
+/// The suite's environment: the snake MDP of the built-in sim config, which the virtual
+/// robot acts in.
+fn env() -> EnvArgs {
+    EnvArgs {
+        env: EnvKind::Snake,
+        ..EnvArgs::default()
+    }
+}
+
 /// The fault suite's fleet and environment, as the hostile payloads target them.
 pub fn target() -> anyhow::Result<Target> {
-    let spec = EnvArgs::default().spec()?;
+    let spec = env().spec()?;
     Ok(Target {
         fleet: FLEET.into(),
         env_hash: keyexprs::env_hash(&spec),
@@ -126,26 +185,44 @@ pub struct FaultReport {
     pub duration_s: f64,
     /// The schedule's seed.
     pub seed: u64,
-    /// Transitions acknowledged but missing from the final counts (must be 0).
+    /// Transitions (sim and real) acknowledged but missing from the final counts (must be 0).
     pub acked_lost: u64,
     /// Transitions in the final counts beyond the reference (must be 0).
     pub counted_twice: u64,
+    /// Real transitions the robot journaled but missing from the final counts (must be 0).
+    pub real_lost: u64,
     /// Learner panics or unclean exits (must be 0).
     pub learner_panics: u64,
     /// Faults that did not recover within the bound (must be 0).
     pub unrecovered: u32,
-    /// Recovery by fault kind (`kill_learner`, `kill_worker`, `cut`, `flood`).
+    /// Recovery by fault kind ([`Fault::name`]).
     pub recovery: BTreeMap<String, Recovery>,
     /// Transitions acknowledged over the run.
     pub acked_transitions: u64,
     /// Transitions in the learner's final counts.
     pub final_transitions: u64,
-    /// Transitions the router saw that the learner never folded: batches of killed workers
-    /// that were never acknowledged (allowed to be lost).
+    /// Real transitions the robot journaled (seen on the wire, or left in its journal).
+    pub real_journaled: u64,
+    /// The robot's transitions in the final counts.
+    pub real_final: u64,
+    /// Real transitions in the journal's files after the drain: acknowledged records stay
+    /// on disk until their segment is closed (a restart would resend them, the learner
+    /// drops them as duplicates), unacknowledged ones until acknowledged.
+    pub real_on_disk: u64,
+    /// Real transitions the last bridge still had unacknowledged when it exited (from its
+    /// summary; none if it printed none).
+    pub real_unacked_at_exit: Option<u64>,
+    /// Robot bridge processes run (restarts + 1).
+    pub bridge_runs: u32,
+    /// Real transitions the learner first got from a restarted bridge's journal: made by a
+    /// process killed before they got out (kill_bridge_cut).
+    pub real_from_journal: u64,
+    /// Transitions the tap saw that the learner never folded: batches of killed sim
+    /// workers that were never acknowledged (allowed to be lost).
     pub unacked_lost: u64,
-    /// Hostile payloads sent, and exact replays of earlier batches.
+    /// Hostile payloads sent.
     pub hostile_sent: u64,
-    /// Replays of earlier batches sent.
+    /// Exact replays of earlier batches sent.
     pub replays_sent: u64,
     /// Transitions of the hostile senders in the final counts (must be 0).
     pub hostile_folded: u64,
@@ -156,23 +233,209 @@ pub struct FaultReport {
     pub pass: bool,
 }
 
-/// What the router-side subscribers collect.
+/// One kind of fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// SIGKILL the learner, restart it from its checkpoint.
+    KillLearner,
+    /// SIGKILL a sim worker, restart it (a new run).
+    KillWorker,
+    /// SIGKILL the robot bridge, restart it on its journal.
+    KillBridge,
+    /// Cut the robot bridge off, SIGKILL it while its last transitions are only in its
+    /// journal, restore the link, restart it on the journal.
+    KillBridgeCut,
+    /// SIGKILL the edge router, restart it on the same port.
+    KillRouter,
+    /// Cut the robot bridge and `w2` off from the learner, then restore the link.
+    Cut,
+    /// Hostile payloads and replays on the transition keys.
+    Flood,
+}
+
+impl Fault {
+    /// Every kind: one round of the schedule.
+    pub const ALL: [Fault; 7] = [
+        Fault::KillLearner,
+        Fault::KillWorker,
+        Fault::KillBridge,
+        Fault::KillBridgeCut,
+        Fault::KillRouter,
+        Fault::Cut,
+        Fault::Flood,
+    ];
+
+    /// The name in the report.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fault::KillLearner => "kill_learner",
+            Fault::KillWorker => "kill_worker",
+            Fault::KillBridge => "kill_bridge",
+            Fault::KillBridgeCut => "kill_bridge_cut",
+            Fault::KillRouter => "kill_router",
+            Fault::Cut => "cut",
+            Fault::Flood => "flood",
+        }
+    }
+}
+
+/// What the tap's subscribers collect.
 struct Observed {
     reference: Ingestor,
     /// Recent legitimate payloads, for replays.
     recent: VecDeque<Vec<u8>>,
-    /// Highest acknowledged transitions per (worker, run).
+    /// Highest acknowledged transitions per (sender, run).
     acked: HashMap<(String, u64), u64>,
-    /// Newest policy: (version, sim_transitions).
-    policy: (u64, u64),
     /// Largest sim_transitions of any policy.
     max_policy_transitions: u64,
+    /// Run ids of the robot bridge seen, and those of bridge processes since killed.
+    robot_runs: HashSet<u64>,
+    dead_robot_runs: HashSet<u64>,
+    /// Real transitions first seen from a killed bridge process's run: a later process
+    /// resent them from the journal.
+    real_from_journal: u64,
+    /// Transitions of every robot batch known journaled, by (run, seq): seen on the wire
+    /// (the bridge journals a batch before it publishes it) or read from the journal files.
+    journaled: HashMap<(u64, u64), u64>,
 }
 
 const WORKERS: [&str; 3] = ["w0", "w1", "w2"];
-/// The worker that connects through the proxy.
-const CUT_WORKER: &str = "w2";
+/// The robot bridge's id.
+const ROBOT: &str = "pi";
+/// Every legitimate sender.
+const SENDERS: [&str; 4] = ["w0", "w1", "w2", ROBOT];
+/// The senders behind the proxy.
+const CUT_OFF: [&str; 2] = [ROBOT, "w2"];
 const FLEET: &str = "faults";
+
+/// The suite's processes: how to (re)start each role.
+struct Cluster {
+    exe: PathBuf,
+    dir: PathBuf,
+    /// The tap router's endpoint (the learner's).
+    tap: String,
+    /// The edge router's port (the senders').
+    edge_port: u16,
+    /// The proxy's endpoint (to the edge router).
+    proxied: String,
+    /// Processes started per role.
+    runs: HashMap<String, u32>,
+}
+
+impl Cluster {
+    fn edge(&self) -> String {
+        format!("tcp/127.0.0.1:{}", self.edge_port)
+    }
+
+    fn checkpoint(&self) -> PathBuf {
+        self.dir.join("learner.ckpt")
+    }
+
+    fn journal(&self) -> PathBuf {
+        self.dir.join(format!("{ROBOT}-journal"))
+    }
+
+    fn runs(&self, role: &str) -> u32 {
+        self.runs.get(role).copied().unwrap_or(0)
+    }
+
+    /// Starts role `learner`, `router`, a worker id or [`ROBOT`]; logs go to
+    /// `<dir>/<role>-<n>.{out,log}`.
+    fn spawn(&mut self, role: &str) -> anyhow::Result<ChildProc> {
+        let n = {
+            let n = self.runs.entry(role.to_owned()).or_default();
+            *n += 1;
+            *n
+        };
+        let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        let a = match role {
+            "learner" => {
+                let mut a = s(&["learner"]);
+                a.extend(client_args(&self.tap));
+                a.extend(env().to_cli());
+                a.extend(s(&[
+                    "--checkpoint",
+                    &self.checkpoint().display().to_string(),
+                    "--publish-interval-ms",
+                    "200",
+                    "--ack-interval-ms",
+                    "200",
+                ]));
+                a
+            }
+            "router" => s(&[
+                "router",
+                "--fleet",
+                FLEET,
+                "--listen",
+                &self.edge(),
+                "--connect",
+                &self.tap,
+            ]),
+            ROBOT => {
+                let mut a = s(&["robot-bridge"]);
+                a.extend(client_args(&self.proxied));
+                a.extend(s(&[
+                    "--id",
+                    ROBOT,
+                    "--journal-dir",
+                    &self.journal().display().to_string(),
+                    "--drain-ms",
+                    "10000",
+                ]));
+                a
+            }
+            id => {
+                let ep = if CUT_OFF.contains(&id) {
+                    self.proxied.clone()
+                } else {
+                    self.edge()
+                };
+                let mut a = s(&["sim-worker"]);
+                a.extend(client_args(&ep));
+                a.extend(env().to_cli());
+                // Two snakes at 10 primitives/s each: three workers, the learner and the
+                // robot keep up on two cores.
+                a.extend(s(&[
+                    "--id",
+                    id,
+                    "--seed",
+                    &n.to_string(),
+                    "--rate",
+                    "10",
+                    "--envs",
+                    "2",
+                    "--resend-after-ms",
+                    "1000",
+                    "--drain-ms",
+                    "6000",
+                ]));
+                a
+            }
+        };
+        ChildProc::spawn(&format!("{role}-{n}"), &self.exe, &a, &self.dir)
+    }
+
+    /// Starts the edge router and waits (bounded) until it accepts connections; a restart
+    /// that loses the race for its port is retried.
+    async fn start_router(&mut self, within: Duration) -> anyhow::Result<ChildProc> {
+        let deadline = Instant::now() + within;
+        let mut router = self.spawn("router")?;
+        loop {
+            if std::net::TcpStream::connect(("127.0.0.1", self.edge_port)).is_ok() {
+                return Ok(router);
+            }
+            anyhow::ensure!(
+                Instant::now() < deadline,
+                "the edge router did not listen within {within:?}"
+            );
+            if router.exited().is_some() {
+                router = self.spawn("router")?;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+}
 
 /// Runs the suite and returns its report.
 pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
@@ -192,16 +455,15 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
     std::fs::create_dir_all(&dir)?;
     let keys = FleetKeys::new(FLEET)?;
     let target = target()?;
-    let port = free_port()?;
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let tap = format!("tcp/127.0.0.1:{}", free_port()?);
     let router = open_router(&ZenohArgs {
         fleet: FLEET.into(),
-        listen: vec![endpoint.clone()],
+        listen: vec![tap.clone()],
         ..ZenohArgs::default()
     })
     .await?;
-    let proxy = Proxy::start(([127, 0, 0, 1], port).into()).await?;
-    let proxied = format!("tcp/{}", proxy.listen);
+    let edge_port = free_port()?;
+    let proxy = Proxy::start(([127, 0, 0, 1], edge_port).into()).await?;
     let obs = Arc::new(Mutex::new(Observed {
         reference: Ingestor::new(IngestConfig {
             fleet: FLEET.into(),
@@ -210,70 +472,29 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
         }),
         recent: VecDeque::new(),
         acked: HashMap::new(),
-        policy: (0, 0),
         max_policy_transitions: 0,
+        robot_runs: HashSet::new(),
+        dead_robot_runs: HashSet::new(),
+        real_from_journal: 0,
+        journaled: HashMap::new(),
     }));
     let _subs = subscribe(&router, &keys, &obs).await?;
 
-    let exe = std::env::current_exe()?;
-    let ckpt = dir.join("learner.ckpt");
-    let mut learner_runs = 0u32;
-    let spawn_learner = |n: u32| {
-        let mut a = vec!["learner".to_owned()];
-        a.extend(client_args(&endpoint));
-        a.extend(
-            [
-                "--checkpoint",
-                &ckpt.display().to_string(),
-                "--publish-interval-ms",
-                "200",
-                "--ack-interval-ms",
-                "200",
-            ]
-            .map(String::from),
-        );
-        ChildProc::spawn(&format!("learner-{n}"), &exe, &a, &dir)
+    let mut cluster = Cluster {
+        exe: std::env::current_exe()?,
+        dir: dir.clone(),
+        tap,
+        edge_port,
+        proxied: format!("tcp/{}", proxy.listen),
+        runs: HashMap::new(),
     };
-    let worker_runs: Mutex<HashMap<&str, u32>> = Mutex::default();
-    let spawn_worker = |id: &'static str| {
-        let n = {
-            let mut runs = worker_runs.lock().unwrap_or_else(|e| e.into_inner());
-            let n = runs.entry(id).or_default();
-            *n += 1;
-            *n
-        };
-        let ep = if id == CUT_WORKER {
-            &proxied
-        } else {
-            &endpoint
-        };
-        let mut a = vec!["sim-worker".to_owned()];
-        a.extend(client_args(ep));
-        a.extend(
-            [
-                "--id",
-                id,
-                "--seed",
-                &n.to_string(),
-                "--rate",
-                "300",
-                "--envs",
-                "2",
-                "--resend-after-ms",
-                "1000",
-                "--drain-ms",
-                "6000",
-            ]
-            .map(String::from),
-        );
-        ChildProc::spawn(&format!("{id}-{n}"), &exe, &a, &dir)
-    };
-    let mut learner = spawn_learner(learner_runs)?;
-    let mut workers: BTreeMap<&str, ChildProc> = BTreeMap::new();
-    for id in WORKERS {
-        workers.insert(id, spawn_worker(id)?);
-    }
     let within = Duration::from_secs_f64(args.recover_within);
+    let mut edge = cluster.start_router(within).await?;
+    let mut learner = cluster.spawn("learner")?;
+    let mut senders: BTreeMap<&str, ChildProc> = BTreeMap::new();
+    for id in SENDERS {
+        senders.insert(id, cluster.spawn(id)?);
+    }
     wait_until(within * 2, || obs_now(&obs).max_policy_transitions > 0)
         .await
         .context("the cluster never published a policy")?;
@@ -283,56 +504,89 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
         seed: args.seed,
         ..FaultReport::default()
     };
+    let pause = |rng: &mut ChaCha8Rng, ms: std::ops::Range<u64>| {
+        Duration::from_millis(rng.random_range(ms))
+    };
+    let mut round: Vec<Fault> = Vec::new();
     let started = Instant::now();
     let bar = indicatif::ProgressBar::new(args.duration.ceil() as u64);
     while started.elapsed().as_secs_f64() < args.duration {
         bar.set_position(started.elapsed().as_secs());
-        tokio::time::sleep(Duration::from_millis(rng.random_range(300..1500))).await;
-        let (kind, took) = match rng.random_range(0..4) {
-            0 => {
+        if round.is_empty() {
+            round = Fault::ALL.to_vec();
+            round.shuffle(&mut rng);
+        }
+        let fault = round.pop().expect("a round is never empty");
+        tokio::time::sleep(pause(&mut rng, 300..1500)).await;
+        let t0;
+        let ok = match fault {
+            Fault::KillLearner => {
                 learner.kill();
-                tokio::time::sleep(Duration::from_millis(rng.random_range(200..2000))).await;
-                // Caught up: a policy resting on more than the router had seen at the restart.
-                let before = obs
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .reference
-                    .state()
-                    .sim_transitions;
-                learner_runs += 1;
-                learner = spawn_learner(learner_runs)?;
-                let t0 = Instant::now();
-                let ok = wait_until(within, || obs_now(&obs).max_policy_transitions > before).await;
-                ("kill_learner", ok.ok().map(|_| t0.elapsed()))
+                tokio::time::sleep(pause(&mut rng, 200..2000)).await;
+                // Caught up: a policy resting on more than the tap had seen at the restart.
+                let before = lock(&obs).reference.state().sim_transitions;
+                learner = cluster.spawn("learner")?;
+                t0 = Instant::now();
+                wait_until(within, || obs_now(&obs).max_policy_transitions > before).await
             }
-            1 => {
+            Fault::KillWorker => {
                 let id = WORKERS[rng.random_range(0..WORKERS.len())];
-                if let Some(w) = workers.get_mut(id) {
+                if let Some(w) = senders.get_mut(id) {
                     w.kill();
                 }
-                tokio::time::sleep(Duration::from_millis(rng.random_range(100..1000))).await;
+                tokio::time::sleep(pause(&mut rng, 100..1000)).await;
                 let runs_before = runs_of(&obs_now(&obs).acked, id);
-                workers.insert(id, spawn_worker(id)?);
-                let t0 = Instant::now();
-                let ok =
-                    wait_until(within, || runs_of(&obs_now(&obs).acked, id) > runs_before).await;
-                ("kill_worker", ok.ok().map(|_| t0.elapsed()))
+                senders.insert(id, cluster.spawn(id)?);
+                t0 = Instant::now();
+                wait_until(within, || runs_of(&obs_now(&obs).acked, id) > runs_before).await
             }
-            2 => {
+            Fault::KillBridge => {
+                if let Some(b) = senders.get_mut(ROBOT) {
+                    b.kill();
+                }
+                tokio::time::sleep(pause(&mut rng, 200..2000)).await;
+                let before = robot_killed(&obs, &cluster.journal())?;
+                senders.insert(ROBOT, cluster.spawn(ROBOT)?);
+                t0 = Instant::now();
+                wait_until(within, || acked_beyond(&obs, &before)).await
+            }
+            Fault::KillBridgeCut => {
                 proxy.cut();
-                tokio::time::sleep(Duration::from_millis(rng.random_range(1000..4000))).await;
-                // Everything the cut worker got through before the cut: only transitions
-                // sent after the restore can be acknowledged beyond it.
-                let before = reference_of(&obs, CUT_WORKER);
+                // Longer than a motion primitive: the robot journals at least one
+                // transition nobody else has.
+                tokio::time::sleep(pause(&mut rng, 2500..4000)).await;
+                if let Some(b) = senders.get_mut(ROBOT) {
+                    b.kill();
+                }
                 proxy.restore();
-                let t0 = Instant::now();
-                let ok = wait_until(within, || {
-                    acked_of(&obs_now(&obs).acked, CUT_WORKER) > before
-                })
-                .await;
-                ("cut", ok.ok().map(|_| t0.elapsed()))
+                tokio::time::sleep(pause(&mut rng, 200..2000)).await;
+                let before = robot_killed(&obs, &cluster.journal())?;
+                senders.insert(ROBOT, cluster.spawn(ROBOT)?);
+                t0 = Instant::now();
+                wait_until(within, || acked_beyond(&obs, &before)).await
             }
-            _ => {
+            Fault::KillRouter => {
+                edge.kill();
+                tokio::time::sleep(pause(&mut rng, 200..2000)).await;
+                let before = tap_counts(&obs, &SENDERS);
+                t0 = Instant::now();
+                edge = cluster.start_router(within).await?;
+                wait_until(within.saturating_sub(t0.elapsed()), || {
+                    acked_beyond(&obs, &before)
+                })
+                .await
+            }
+            Fault::Cut => {
+                proxy.cut();
+                tokio::time::sleep(pause(&mut rng, 1000..4000)).await;
+                // Everything the cut-off senders got through before the cut: only
+                // transitions sent after the restore can be acknowledged beyond it.
+                let before = tap_counts(&obs, &CUT_OFF);
+                proxy.restore();
+                t0 = Instant::now();
+                wait_until(within, || acked_beyond(&obs, &before)).await
+            }
+            Fault::Flood => {
                 let before = obs_now(&obs).max_policy_transitions;
                 flood(
                     &router,
@@ -344,44 +598,55 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
                     &mut report,
                 )
                 .await?;
-                let t0 = Instant::now();
-                let ok = wait_until(within, || obs_now(&obs).max_policy_transitions > before).await;
-                ("flood", ok.ok().map(|_| t0.elapsed()))
+                t0 = Instant::now();
+                wait_until(within, || obs_now(&obs).max_policy_transitions > before).await
             }
         };
-        tracing::info!(kind, took = ?took, "fault");
+        let took = ok.ok().map(|_| t0.elapsed());
+        tracing::info!(kind = fault.name(), took = ?took, "fault");
         report
             .recovery
-            .entry(kind.to_owned())
+            .entry(fault.name().to_owned())
             .or_default()
             .add(took.map(|d| d.as_secs_f64()));
     }
     bar.finish_and_clear();
     report.duration_s = started.elapsed().as_secs_f64();
 
-    // Drain: every worker stops and waits for its last acks, then the learner checkpoints.
+    // Drain: every sender stops and waits for its last acks (the robot for its whole
+    // journal), then the learner checkpoints.
     proxy.restore();
-    for w in workers.values() {
-        w.terminate();
+    for s in senders.values() {
+        s.terminate();
     }
-    for w in workers.values_mut() {
-        w.wait_or_kill(Duration::from_secs(15));
+    for s in senders.values_mut() {
+        s.wait_or_kill(Duration::from_secs(20));
     }
     tokio::time::sleep(Duration::from_millis(500)).await;
     learner.terminate();
     let clean = learner
         .wait_or_kill(Duration::from_secs(20))
         .is_some_and(|s| s.success());
-    report.learner_panics = (0..=learner_runs)
+    edge.terminate();
+    edge.wait_or_kill(Duration::from_secs(5));
+    report.learner_panics = (1..=cluster.runs("learner"))
         .filter(|n| {
             std::fs::read_to_string(dir.join(format!("learner-{n}.log")))
                 .is_ok_and(|l| l.contains("panicked"))
         })
         .count() as u64
         + u64::from(!clean);
-    let fin = Checkpoint::load(&ckpt)?.context("the learner left no checkpoint")?;
-    tally(&mut report, &fin, &obs_now(&obs));
+    report.bridge_runs = cluster.runs(ROBOT);
+    report.real_from_journal = lock(&obs).real_from_journal;
+    let fin = Checkpoint::load(&cluster.checkpoint())?.context("the learner left no checkpoint")?;
+    let final_per_worker = tally(&mut report, &fin, &obs_now(&obs));
     compare_with_reference(&mut report, &fin, &obs);
+    report.real_on_disk = read_journal(&obs, &cluster.journal())?;
+    let journaled: u64 = lock(&obs).journaled.values().sum();
+    report.real_journaled = journaled;
+    report.real_unacked_at_exit = unacked_at_exit(&dir, report.bridge_runs);
+    report.real_final = final_per_worker.get(ROBOT).copied().unwrap_or(0);
+    report.real_lost = journaled.saturating_sub(report.real_final);
     report.unrecovered = report
         .recovery
         .values()
@@ -389,6 +654,7 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
         .sum();
     report.pass = report.acked_lost == 0
         && report.counted_twice == 0
+        && report.real_lost == 0
         && report.learner_panics == 0
         && report.hostile_folded == 0
         && report.unrecovered == 0;
@@ -406,6 +672,10 @@ fn client_args(endpoint: &str) -> Vec<String> {
     z.to_cli()
 }
 
+fn lock(obs: &Mutex<Observed>) -> std::sync::MutexGuard<'_, Observed> {
+    obs.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A snapshot of what was observed (the lock held only for the copy).
 struct ObsNow {
     acked: HashMap<(String, u64), u64>,
@@ -413,7 +683,7 @@ struct ObsNow {
 }
 
 fn obs_now(obs: &Mutex<Observed>) -> ObsNow {
-    let o = obs.lock().unwrap_or_else(|e| e.into_inner());
+    let o = lock(obs);
     ObsNow {
         acked: o.acked.clone(),
         max_policy_transitions: o.max_policy_transitions,
@@ -432,14 +702,37 @@ fn acked_of(acked: &HashMap<(String, u64), u64>, worker: &str) -> u64 {
         .sum()
 }
 
-/// Transitions of `worker` the router has seen (the reference's count).
-fn reference_of(obs: &Mutex<Observed>, worker: &str) -> u64 {
-    let o = obs.lock().unwrap_or_else(|e| e.into_inner());
-    o.reference
+/// Transitions of each of `senders` the tap has seen (the reference's counts).
+fn tap_counts(obs: &Mutex<Observed>, senders: &[&'static str]) -> Vec<(&'static str, u64)> {
+    let seen: HashMap<String, u64> = lock(obs)
+        .reference
         .worker_transitions()
         .into_iter()
-        .find(|(w, _)| w == worker)
-        .map_or(0, |(_, t)| t)
+        .collect();
+    senders
+        .iter()
+        .map(|&s| (s, seen.get(s).copied().unwrap_or(0)))
+        .collect()
+}
+
+/// Before a bridge restart (whatever the killed process had published has arrived): marks
+/// every bridge run seen so far dead, reads the journal files it left, and returns the
+/// tap's count of the robot's transitions.
+fn robot_killed(obs: &Mutex<Observed>, journal: &Path) -> anyhow::Result<Vec<(&'static str, u64)>> {
+    {
+        let mut o = lock(obs);
+        let runs: Vec<u64> = o.robot_runs.iter().copied().collect();
+        o.dead_robot_runs.extend(runs);
+    }
+    read_journal(obs, journal)?;
+    Ok(tap_counts(obs, &[ROBOT]))
+}
+
+/// Whether every sender has had more transitions acknowledged than the tap had seen from it
+/// at `before`: the learner folds only what passed the tap, so something sent since.
+fn acked_beyond(obs: &Mutex<Observed>, before: &[(&'static str, u64)]) -> bool {
+    let now = obs_now(obs);
+    before.iter().all(|&(s, b)| acked_of(&now.acked, s) > b)
 }
 
 /// Polls `ok` every 20 ms for at most `limit`.
@@ -452,7 +745,30 @@ async fn wait_until(limit: Duration, ok: impl Fn() -> bool) -> anyhow::Result<()
     Ok(())
 }
 
-/// The router's subscribers: transitions into the reference, acks, policies.
+/// Reads the robot's journal files (the bridge is not running): every record goes into
+/// `journaled`; returns the transitions in them.
+fn read_journal(obs: &Mutex<Observed>, dir: &Path) -> anyhow::Result<u64> {
+    let j = JournalConfig::default();
+    let mut journal = Journal::open(dir, j.max_bytes, j.segment_bytes, j.fsync)
+        .with_context(|| format!("the robot's journal {}", dir.display()))?;
+    let on_disk = journal.unacked_transitions();
+    let mut o = lock(obs);
+    for p in journal.due(Instant::now(), Duration::ZERO) {
+        let b = decode::<TransitionBatch>(&p)?;
+        o.journaled
+            .insert((b.run_id, b.seq), b.transitions.len() as u64);
+    }
+    Ok(on_disk)
+}
+
+/// Unacknowledged transitions in the summary the `n`th bridge printed at its exit.
+fn unacked_at_exit(dir: &Path, n: u32) -> Option<u64> {
+    let out = std::fs::read_to_string(dir.join(format!("{ROBOT}-{n}.out"))).ok()?;
+    let summary: serde_json::Value = serde_json::from_str(out.lines().last()?).ok()?;
+    summary["journal"]["unacked_transitions"].as_u64()
+}
+
+/// The tap's subscribers: transitions into the reference, acks, policies.
 async fn subscribe(
     router: &zenoh::Session,
     keys: &FleetKeys,
@@ -463,11 +779,25 @@ async fn subscribe(
         .declare_subscriber(keys.all_transitions())
         .callback(move |s| {
             let bytes = s.payload().to_bytes().into_owned();
-            let mut o = o.lock().unwrap_or_else(|e| e.into_inner());
-            if matches!(
-                o.reference.ingest(&bytes),
-                Ok(learner::IngestOutcome::Folded { .. })
-            ) {
+            let mut o = lock(&o);
+            if let Ok(IngestOutcome::Folded {
+                source,
+                transitions,
+            }) = o.reference.ingest(&bytes)
+            {
+                let robot_batch = match decode::<TransitionBatch>(&bytes) {
+                    Ok(b) if source == Source::Real && b.worker_id == ROBOT => {
+                        Some((b.run_id, b.seq))
+                    }
+                    _ => None,
+                };
+                if let Some((run, seq)) = robot_batch {
+                    o.journaled.insert((run, seq), transitions as u64);
+                    o.robot_runs.insert(run);
+                    if o.dead_robot_runs.contains(&run) {
+                        o.real_from_journal += transitions as u64;
+                    }
+                }
                 if o.recent.len() == 256 {
                     o.recent.pop_front();
                 }
@@ -481,7 +811,7 @@ async fn subscribe(
         .declare_subscriber(keys.all_acks())
         .callback(move |s| {
             if let Ok(ack) = decode::<Ack>(&s.payload().to_bytes()) {
-                let mut o = o.lock().unwrap_or_else(|e| e.into_inner());
+                let mut o = lock(&o);
                 for r in ack.runs {
                     let e = o
                         .acked
@@ -498,8 +828,7 @@ async fn subscribe(
         .declare_subscriber(keys.policy())
         .callback(move |s| {
             if let Ok(p) = decode::<Policy>(&s.payload().to_bytes()) {
-                let mut o = o.lock().unwrap_or_else(|e| e.into_inner());
-                o.policy = (p.version, p.sim_transitions);
+                let mut o = lock(&o);
                 o.max_policy_transitions = o.max_policy_transitions.max(p.sim_transitions);
             }
         })
@@ -508,7 +837,8 @@ async fn subscribe(
     Ok(vec![transitions, acks, policies])
 }
 
-/// Sends `n` hostile payloads and a few exact replays of earlier batches.
+/// Sends `n` hostile payloads, on the sim and real keys of every sender, and a few exact
+/// replays of earlier batches.
 async fn flood(
     router: &zenoh::Session,
     keys: &FleetKeys,
@@ -518,10 +848,13 @@ async fn flood(
     rng: &mut ChaCha8Rng,
     report: &mut FaultReport,
 ) -> anyhow::Result<()> {
-    let replays: Vec<Vec<u8>> = {
-        let o = obs.lock().unwrap_or_else(|e| e.into_inner());
-        o.recent.iter().rev().take(n / 10 + 1).cloned().collect()
-    };
+    let replays: Vec<Vec<u8>> = lock(obs)
+        .recent
+        .iter()
+        .rev()
+        .take(n / 10 + 1)
+        .cloned()
+        .collect();
     for i in 0..n {
         let kind = Hostile::ALL[rng.random_range(0..Hostile::ALL.len())];
         let source = if i % 2 == 0 {
@@ -529,7 +862,7 @@ async fn flood(
         } else {
             Source::Real
         };
-        let key = keys.transitions(source, WORKERS[i % WORKERS.len()])?;
+        let key = keys.transitions(source, SENDERS[i % SENDERS.len()])?;
         router
             .put(&key, target.payload(kind, rng))
             .await
@@ -546,8 +879,9 @@ async fn flood(
     Ok(())
 }
 
-/// Compares the final checkpoint with every acknowledgement seen.
-fn tally(report: &mut FaultReport, fin: &Checkpoint, now: &ObsNow) {
+/// Compares the final checkpoint with every acknowledgement seen; returns the final
+/// transitions per sender.
+fn tally(report: &mut FaultReport, fin: &Checkpoint, now: &ObsNow) -> HashMap<String, u64> {
     let final_per_worker: HashMap<String, u64> = {
         let ing = Ingestor::resume(
             IngestConfig {
@@ -572,16 +906,17 @@ fn tally(report: &mut FaultReport, fin: &Checkpoint, now: &ObsNow) {
     report.final_transitions = fin.ingest.sim_transitions + fin.ingest.real_transitions;
     report.hostile_folded = final_per_worker
         .iter()
-        .filter(|(w, _)| !WORKERS.contains(&w.as_str()))
+        .filter(|(w, _)| !SENDERS.contains(&w.as_str()))
         .map(|(_, &t)| t)
         .sum();
     report.rejected_in_checkpoint = fin.ingest.rejected.total();
+    final_per_worker
 }
 
-/// Cell-wise excess of the final counts over the reference, and what the router saw that the
+/// Cell-wise excess of the final counts over the reference, and what the tap saw that the
 /// learner never folded.
 fn compare_with_reference(report: &mut FaultReport, fin: &Checkpoint, obs: &Mutex<Observed>) {
-    let o = obs.lock().unwrap_or_else(|e| e.into_inner());
+    let o = lock(obs);
     let r = o.reference.state();
     let excess = |a: &agents::CountTable, b: &agents::CountTable| -> f64 {
         a.as_slice()
@@ -605,12 +940,22 @@ fn print_report(r: &FaultReport, dir: &Path) {
     );
     println!("  acknowledged data lost     {}", r.acked_lost);
     println!("  transitions counted twice  {}", r.counted_twice);
+    println!(
+        "  real transitions lost      {}  (journaled {}, in the final counts {}, {} bridge runs, {} delivered from a killed run's journal)",
+        r.real_lost, r.real_journaled, r.real_final, r.bridge_runs, r.real_from_journal
+    );
+    println!(
+        "  real: unacknowledged at the last bridge's exit {}, still in the journal's files {}",
+        r.real_unacked_at_exit
+            .map_or_else(|| "? (no summary)".to_owned(), |n| n.to_string()),
+        r.real_on_disk
+    );
     println!("  learner panics             {}", r.learner_panics);
     println!("  hostile transitions folded {}", r.hostile_folded);
     println!("  unrecovered faults         {}", r.unrecovered);
     for (kind, rec) in &r.recovery {
         println!(
-            "  {kind:<13} x{:<3} recovered {:<3} mean {:.2} s  max {:.2} s",
+            "  {kind:<15} x{:<3} recovered {:<3} mean {:.2} s  max {:.2} s",
             rec.count, rec.recovered, rec.mean_s, rec.max_s
         );
     }

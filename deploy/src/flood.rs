@@ -1,6 +1,9 @@
 //! Hostile transition payloads for the fault suite and the decoder fuzz corpus: every kind the
 //! learner must refuse (and count) without touching its model. (The suite also replays
-//! batches already sent, byte for byte, which the learner must drop as duplicates.)
+//! batches already sent, byte for byte, which the learner must drop as duplicates.) Built
+//! against the receiving fleet's own environment ([`Target`]: its env-spec hash and model
+//! sizes), each batch is wrong in one field only, so it gets past every check before that
+//! one: out-of-range indices and NaN rewards reach the transition checks.
 //!
 //! Not here: a far-ahead sequence number on a *new* run id. The learner admits the first
 //! batch of an unknown run at any sequence number, so such a batch with valid transitions is

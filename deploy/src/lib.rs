@@ -7,6 +7,7 @@
 //! - [`top`]: `snakectl top` shows every live node's rates, lag, drops, rejects, safety.
 //! - [`router`]: `snakectl router` runs a Zenoh router.
 //! - [`record`] / [`replay`]: `snakectl record` and `snakectl replay` of [`snakelog`] files.
+//! - [`render`]: `snakectl render` draws a live learner's type map beside the true terrain.
 //! - [`faults`]: `snakectl faults`, the fault suite ([`proxy`] cuts links, [`flood`] attacks).
 //! - [`children`]: the child-process guard.
 //!
@@ -17,6 +18,7 @@ pub mod faults;
 pub mod flood;
 pub mod proxy;
 pub mod record;
+pub mod render;
 pub mod replay;
 pub mod router;
 pub mod snakelog;

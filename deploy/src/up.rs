@@ -39,6 +39,9 @@ pub struct UpArgs {
     /// Agent: sc_rmax, rmax or oracle.
     #[arg(long, default_value = "sc_rmax")]
     pub agent: String,
+    /// SC-Rmax's number of terrain types: `auto` learns it, a number fixes it.
+    #[arg(long, default_value = "auto")]
+    pub clusters: agents::Clusters,
     /// Stop after this many seconds [default: until Ctrl-C].
     #[arg(long)]
     pub duration: Option<f64>,
@@ -152,7 +155,12 @@ pub async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
     common.extend(args.env.to_cli());
     let mut learner_args = vec!["learner".to_owned()];
     learner_args.extend(common.iter().cloned());
-    learner_args.extend(["--agent".to_owned(), args.agent.clone()]);
+    learner_args.extend([
+        "--agent".to_owned(),
+        args.agent.clone(),
+        "--clusters".to_owned(),
+        args.clusters.to_string(),
+    ]);
     if let Some(c) = &args.checkpoint {
         learner_args.extend(["--checkpoint".to_owned(), c.display().to_string()]);
     }

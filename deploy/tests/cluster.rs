@@ -5,152 +5,28 @@
 use agents::grid::{GridConfig, GridWorld};
 use agents::planner::{Backup, ValueIteration};
 use agents::Environment;
+mod common;
+
+use common::Cluster;
 use deploy::children::{free_port, ChildProc};
-use keyexprs::{decode, Ack, FleetKeys, LearnerStats, Mode, Policy, Role, ZenohArgs};
-use std::path::{Path, PathBuf};
+use keyexprs::{decode, Ack, LearnerStats, Policy, Role};
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// A router session on a free port plus a temp dir for the children's output.
-struct Cluster {
-    endpoint: String,
-    fleet: String,
-    keys: FleetKeys,
-    session: zenoh::Session,
-    dir: PathBuf,
-}
-
-impl Cluster {
-    async fn new(fleet: &str) -> Cluster {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
-        let args = ZenohArgs {
-            fleet: fleet.into(),
-            listen: vec![endpoint.clone()],
-            mode: Some(Mode::Router),
-            ..ZenohArgs::default()
-        };
-        let session = args.open().await.unwrap();
-        let dir = std::env::temp_dir().join(format!("cluster-{fleet}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Cluster {
-            endpoint,
-            fleet: fleet.into(),
-            keys: FleetKeys::new(fleet).unwrap(),
-            session,
-            dir,
-        }
-    }
-
-    fn spawn(&self, name: &str, role: &str, extra: &[&str]) -> ChildProc {
-        let mut args = vec![
-            role.to_owned(),
-            "--fleet".into(),
-            self.fleet.clone(),
-            "--connect".into(),
-            self.endpoint.clone(),
-            "--mode".into(),
-            "client".into(),
-        ];
-        args.extend(extra.iter().map(|s| s.to_string()));
-        ChildProc::spawn(
-            name,
-            Path::new(env!("CARGO_BIN_EXE_snakectl")),
-            &args,
-            &self.dir,
-        )
-        .unwrap()
-    }
-
-    fn learner(&self, publish_interval_ms: &str) -> ChildProc {
-        let a = [
+/// A learner with publish cadence `publish_interval_ms` (the harness's learner publishes every
+/// 100 ms).
+fn learner(c: &Cluster, publish_interval_ms: &str) -> ChildProc {
+    c.spawn(
+        "learner",
+        &["learner"],
+        &[
             "--publish-interval-ms",
             publish_interval_ms,
             "--ack-interval-ms",
             "200",
-        ];
-        self.spawn("learner", "learner", &a)
-    }
-
-    fn worker(&self, id: &str, seed: u64, rate: &str) -> ChildProc {
-        let seed = seed.to_string();
-        self.spawn(
-            id,
-            "sim-worker",
-            &[
-                "--id",
-                id,
-                "--seed",
-                &seed,
-                "--rate",
-                rate,
-                "--envs",
-                "4",
-                "--stats-interval-ms",
-                "200",
-            ],
-        )
-    }
-
-    async fn latest_policy(&self) -> Option<Policy> {
-        let replies = self
-            .session
-            .get(self.keys.policy_latest())
-            .timeout(Duration::from_millis(500))
-            .await
-            .ok()?;
-        let mut best: Option<Policy> = None;
-        while let Ok(r) = replies.recv_async().await {
-            if let Ok(s) = r.result() {
-                if let Ok(p) = decode::<Policy>(&s.payload().to_bytes()) {
-                    if best.as_ref().is_none_or(|b| p.version > b.version) {
-                        best = Some(p);
-                    }
-                }
-            }
-        }
-        best
-    }
-
-    /// Polls the latest policy until `ok` holds, for at most `limit`.
-    async fn wait_policy(&self, limit: Duration, ok: impl Fn(&Policy) -> bool) -> Policy {
-        let deadline = Instant::now() + limit;
-        loop {
-            if let Some(p) = self.latest_policy().await {
-                if ok(&p) {
-                    return p;
-                }
-                assert!(
-                    Instant::now() < deadline,
-                    "timed out; last policy v{}",
-                    p.version
-                );
-            } else {
-                assert!(Instant::now() < deadline, "timed out with no policy");
-            }
-            tokio::time::sleep(Duration::from_millis(200)).await;
-        }
-    }
-
-    /// The last JSON line a child printed, once it has exited (bounded).
-    fn summary(&self, child: &mut ChildProc) -> serde_json::Value {
-        child.terminate();
-        let status = child.wait_or_kill(Duration::from_secs(15));
-        assert!(
-            status.is_some_and(|s| s.success()),
-            "{} did not exit cleanly",
-            child.name
-        );
-        let text = std::fs::read_to_string(self.dir.join(format!("{}.out", child.name))).unwrap();
-        text.lines()
-            .rev()
-            .find_map(|l| {
-                serde_json::from_str::<serde_json::Value>(l)
-                    .ok()
-                    .filter(|v| v["event"] == "summary")
-            })
-            .unwrap_or_else(|| panic!("no summary from {}: {text}", child.name))
-    }
+        ],
+    )
 }
 
 /// `V*(start) - V^pi(start)` of `policy` on the grid, relative to `V*(start)`.
@@ -170,9 +46,9 @@ fn relative_policy_gap(policy: &Policy) -> f64 {
 #[tokio::test(flavor = "multi_thread")]
 async fn three_workers_and_a_learner_converge_on_the_grid() {
     let c = Cluster::new("converge").await;
-    let _learner = c.learner("100");
+    let _learner = learner(&c, "100");
     let _workers: Vec<ChildProc> = (0..3)
-        .map(|i| c.worker(&format!("w{i}"), i, "2000"))
+        .map(|i| c.worker(&format!("w{i}"), i, "2000", &[]))
         .collect();
     let first = c.wait_policy(Duration::from_secs(20), |_| true).await;
     assert!(
@@ -182,7 +58,7 @@ async fn three_workers_and_a_learner_converge_on_the_grid() {
     let p = c
         .wait_policy(Duration::from_secs(90), |p| relative_policy_gap(p) <= 0.05)
         .await;
-    assert_eq!(p.agent, "sc_rmax");
+    assert_eq!(p.agent, "sc_rmax_auto", "the default learns K");
     assert!(p.sim_transitions > 0 && p.version > first.version);
     let stats: LearnerStats = {
         let sub = c
@@ -220,10 +96,10 @@ async fn a_killed_worker_does_not_stop_learning_and_counts_equal_the_acks() {
             .await
             .unwrap()
     };
-    let mut learner = c.learner("100");
-    let mut w0 = c.worker("w0", 0, "1000");
-    let mut w1 = c.worker("w1", 1, "1000");
-    let mut w2 = c.worker("w2", 2, "1000");
+    let mut learner = learner(&c, "100");
+    let mut w0 = c.worker("w0", 0, "1000", &[]);
+    let mut w1 = c.worker("w1", 1, "1000", &[]);
+    let mut w2 = c.worker("w2", 2, "1000", &[]);
     c.wait_policy(Duration::from_secs(20), |p| p.sim_transitions > 10_000)
         .await;
     w1.kill();
@@ -260,11 +136,11 @@ async fn a_killed_worker_does_not_stop_learning_and_counts_equal_the_acks() {
 #[tokio::test(flavor = "multi_thread")]
 async fn a_late_joining_worker_holds_the_latest_policy_within_a_second() {
     let c = Cluster::new("latejoin").await;
-    let _learner = c.learner("3000");
-    let _w0 = c.worker("w0", 0, "100");
+    let _learner = learner(&c, "3000");
+    let _w0 = c.worker("w0", 0, "100", &[]);
     // Slow cadence: the version stays put while the late joiner starts.
     let before = c.wait_policy(Duration::from_secs(20), |_| true).await;
-    let late = c.worker("late", 9, "500");
+    let late = c.worker("late", 9, "500", &[]);
     let out = c.dir.join("late.out");
     let deadline = Instant::now() + Duration::from_secs(10);
     let event = loop {

@@ -4,8 +4,9 @@
 
 use crate::ingest::IngestState;
 use agents::AnyLearner;
+use atomic_write_file::AtomicWriteFile;
 use serde::{Deserialize, Serialize};
-use std::fs::{self, File};
+use std::fs;
 use std::io::Write;
 use std::path::Path;
 
@@ -33,16 +34,10 @@ impl Checkpoint {
     /// Writes the checkpoint atomically to `path`.
     pub fn save(&self, path: &Path) -> anyhow::Result<()> {
         let bytes = postcard::to_allocvec(self)?;
-        let tmp = path.with_extension("tmp");
-        {
-            let mut f = File::create(&tmp)?;
-            f.write_all(&bytes)?;
-            f.sync_all()?;
-        }
-        fs::rename(&tmp, path)?;
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            File::open(dir)?.sync_all()?;
-        }
+        // A temp file beside `path`, fsynced, renamed over it, the directory fsynced.
+        let mut f = AtomicWriteFile::open(path)?;
+        f.write_all(&bytes)?;
+        f.commit()?;
         Ok(())
     }
 

@@ -9,6 +9,7 @@
 //! (a crash leaves every row written so far); the SVG is rewritten atomically every
 //! [`PLOT_EVERY`] and at shutdown.
 
+use atomic_write_file::AtomicWriteFile;
 use keyexprs::robot::BridgeStats;
 use keyexprs::{from_json, FleetKeys, LearnerStats, Role, WorkerStats};
 use plotters::prelude::*;
@@ -156,13 +157,9 @@ impl Curve {
             .clone();
         let svg = render_svg(&points)?;
         let path = self.dir.join(SVG_NAME);
-        let tmp = path.with_extension("svg.tmp");
-        {
-            let mut f = File::create(&tmp)?;
-            f.write_all(svg.as_bytes())?;
-            f.sync_all()?;
-        }
-        fs::rename(&tmp, &path)?;
+        let mut f = AtomicWriteFile::open(&path)?;
+        f.write_all(svg.as_bytes())?;
+        f.commit()?;
         Ok(())
     }
 }

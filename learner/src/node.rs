@@ -54,9 +54,12 @@ pub struct LearnerArgs {
     /// Known-ness threshold m (samples per state-action, or per type-action for SC-Rmax).
     #[arg(long, default_value_t = 10.0)]
     pub m: f64,
-    /// SC-Rmax's number of types K, or `auto` to learn it (SC-Rmax with a Chinese-restaurant
-    /// prior over types, `sc_rmax_auto`). Only read with `--agent sc_rmax`.
-    #[arg(long, default_value = "3")]
+    /// SC-Rmax's number of types: `auto` learns it (a Chinese-restaurant prior over types,
+    /// `sc_rmax_auto`); a number K fixes it. Only read with `--agent sc_rmax`. `auto` is the
+    /// default because nobody knows how many terrains a site has: in the K-sweep it reaches
+    /// model precision within 1.1x of SC-Rmax told the true K and beats every wrong K on
+    /// the policy; a told K that is right reaches the policy up to 1.9x sooner.
+    #[arg(long, default_value = "auto")]
     pub clusters: agents::Clusters,
     /// SC-Rmax's initialisation seed.
     #[arg(long, default_value_t = 0)]

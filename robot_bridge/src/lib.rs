@@ -10,6 +10,7 @@
 //! - [`journal`]: the crash-safe, bounded, append-only journal.
 //! - [`node`]: the process (Zenoh wiring, courier, signals); [`config`]: its config file.
 
+pub mod cli;
 pub mod config;
 pub mod control;
 pub mod hardware;

@@ -46,6 +46,16 @@ fn policy(fleet: &str, version: u64) -> Policy {
     }
 }
 
+/// The JSON `cmd/estop` message that engages or releases the e-stop.
+fn estop(engage: bool) -> Vec<u8> {
+    serde_json::to_vec(&EStop {
+        schema_version: SCHEMA_VERSION,
+        engage,
+        reason: "test".into(),
+    })
+    .unwrap()
+}
+
 async fn wait_for(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
     let deadline = Instant::now() + within;
     while !f() {
@@ -107,15 +117,7 @@ async fn estop_vents_within_one_period() {
         tokio::time::sleep(Duration::from_micros(2_777 * round)).await;
         let sent = Instant::now();
         if round % 2 == 0 {
-            let msg = EStop {
-                schema_version: SCHEMA_VERSION,
-                engage: true,
-                reason: "test".into(),
-            };
-            publisher
-                .put(serde_json::to_vec(&msg).unwrap())
-                .await
-                .unwrap();
+            publisher.put(estop(true)).await.unwrap();
         } else {
             std::fs::write(&estop_file, b"").unwrap();
         }
@@ -143,15 +145,7 @@ async fn estop_vents_within_one_period() {
         tokio::time::sleep(Duration::from_millis(100)).await;
         assert!(probe.vented_since().is_some());
         if round % 2 == 0 {
-            let msg = EStop {
-                schema_version: SCHEMA_VERSION,
-                engage: false,
-                reason: "test".into(),
-            };
-            publisher
-                .put(serde_json::to_vec(&msg).unwrap())
-                .await
-                .unwrap();
+            publisher.put(estop(false)).await.unwrap();
         } else {
             std::fs::remove_file(&estop_file).unwrap();
         }

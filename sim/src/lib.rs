@@ -12,6 +12,8 @@
 pub mod config;
 pub mod friction;
 pub mod mdp;
+#[cfg(feature = "cli")]
+pub mod render;
 pub mod sensors;
 pub mod snake;
 pub mod terrain;

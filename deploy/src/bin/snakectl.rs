@@ -41,6 +41,8 @@ enum Command {
     Learner(LearnerArgs),
     /// Run a sim worker in the foreground (the same as the `sim-worker` binary).
     SimWorker(WorkerArgs),
+    /// Run a robot bridge in the foreground (the same as the `robot-bridge` binary).
+    RobotBridge(robot_bridge::cli::BridgeArgs),
     /// Show each live node's rates, policy lag, drops, rejects, errors and safety state.
     Top(deploy::top::TopArgs),
     /// Run the fault suite: SIGKILLs, a cut link and hostile floods against a local cluster.
@@ -49,6 +51,8 @@ enum Command {
     Record(deploy::record::RecordArgs),
     /// Feed a .snakelog recording into a learner (directly, or by publishing it).
     Replay(deploy::replay::ReplayArgs),
+    /// Draw a live learner's learned type map beside the true terrain map (SVG + CSV).
+    Render(deploy::render::RenderArgs),
 }
 
 #[derive(Subcommand)]
@@ -88,6 +92,7 @@ async fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&s)?);
             Ok(())
         }
+        Command::RobotBridge(args) => print_json(&robot_bridge::cli::run(args).await?),
         Command::Faults(args) => {
             let report = deploy::faults::run(&args).await?;
             anyhow::ensure!(report.pass, "the fault suite failed");
@@ -96,6 +101,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Top(args) => deploy::top::run(&args).await,
         Command::Record(args) => print_json(&deploy::record::run(&args).await?),
         Command::Replay(args) => print_json(&deploy::replay::run(&args).await?),
+        Command::Render(args) => deploy::render::run(&args).await.map(drop),
     }
 }
 

@@ -3,6 +3,8 @@
 
 #![allow(dead_code)] // each test binary uses part of the harness
 
+pub mod acl;
+
 use deploy::children::{free_port, ChildProc};
 use keyexprs::{decode, FleetKeys, Mode, Policy, Role, ZenohArgs};
 use std::path::{Path, PathBuf};
@@ -20,6 +22,15 @@ pub struct Cluster {
     pub keys: FleetKeys,
     pub session: zenoh::Session,
     pub dir: PathBuf,
+}
+
+/// The children's output stays behind only when the test failed.
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
 }
 
 impl Cluster {

@@ -9,15 +9,13 @@
 //! (without it those rows read 0 and all Rapier time is in "rapier other").
 
 use agents::ActionId;
-use anyhow::Context;
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim::config::LayoutSource;
 use sim::world::{step_worlds, StepProfile};
 use sim::{Drive, Pose2, SimConfig, SnakeBatch, SnakeWorld, Terrain};
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -142,18 +140,6 @@ fn mdp_rate(cfg: &SimConfig, n_steps: usize) -> anyhow::Result<(f64, f64)> {
     Ok((n / t0.elapsed().as_secs_f64(), stats.saturated as f64 / n))
 }
 
-fn write_atomically(path: &Path, text: &str) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
-    let tmp = path.with_extension("json.tmp");
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {tmp:?}"))?;
-    f.write_all(text.as_bytes())?;
-    f.sync_all()?;
-    std::fs::rename(&tmp, path)?;
-    Ok(())
-}
-
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
@@ -221,7 +207,7 @@ fn main() -> anyhow::Result<()> {
         "one_snake_time_fractions": breakdown,
     });
     if let Some(path) = &args.json {
-        write_atomically(path, &serde_json::to_string_pretty(&json)?)?;
+        sim::render::write_atomically(path, serde_json::to_string_pretty(&json)?.as_bytes())?;
         println!("wrote {}", path.display());
     }
     Ok(())

@@ -1,22 +1,23 @@
 //! `render`: an SVG of one snake-MDP rollout: the true terrain map with goals and hazards,
 //! the body after every primitive (fading from old to new) and the centre-of-mass path, and,
-//! given a CSV of learned types per cell, the learned type map beside the true one.
+//! given a CSV of learned types per cell, the learned type map beside the true one (drawn by
+//! [`sim::render`]).
 //!
 //! ```text
 //! cargo run --release -p sim --bin render -- --steps 40 --out target/render/rollout.svg
 //! ```
 //!
 //! The learned-types CSV has one `x,y,type` line per cell (`type` a small integer; a header
-//! line and cells left out are allowed, unlisted cells are drawn blank).
+//! line, cells left out and empty types are allowed, and those cells are drawn blank);
+//! `snakectl render` writes one from a live learner.
 
 use agents::ActionId;
 use anyhow::{bail, Context};
 use clap::Parser;
-use plotters::coord::types::RangedCoordf64;
-use plotters::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim::{SimConfig, SnakeBatch, Terrain, TerrainType};
+use sim::render::{parse_cells_csv, scene_svg, write_atomically, Scene};
+use sim::{SimConfig, SnakeBatch, Terrain};
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
@@ -42,47 +43,6 @@ struct Args {
     out: PathBuf,
 }
 
-fn terrain_color(t: TerrainType) -> RGBColor {
-    match t {
-        TerrainType::Carpet => RGBColor(200, 170, 140),
-        TerrainType::Sand => RGBColor(240, 220, 130),
-        TerrainType::Smooth => RGBColor(190, 225, 245),
-        TerrainType::Slope => RGBColor(170, 210, 160),
-    }
-}
-
-fn learned_color(k: usize) -> RGBColor {
-    const PALETTE: [RGBColor; 8] = [
-        RGBColor(141, 211, 199),
-        RGBColor(255, 255, 179),
-        RGBColor(190, 186, 218),
-        RGBColor(251, 128, 114),
-        RGBColor(128, 177, 211),
-        RGBColor(253, 180, 98),
-        RGBColor(179, 222, 105),
-        RGBColor(252, 205, 229),
-    ];
-    PALETTE[k % PALETTE.len()]
-}
-
-/// Parses `x,y,type` lines into a `ny x nx` grid.
-fn read_learned(path: &PathBuf, nx: usize, ny: usize) -> anyhow::Result<Vec<Option<usize>>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {path:?}"))?;
-    let mut grid = vec![None; nx * ny];
-    for (i, line) in text.lines().enumerate() {
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        if line.trim().is_empty() || (i == 0 && f[0].parse::<usize>().is_err()) {
-            continue;
-        }
-        let parsed: Result<Vec<usize>, _> = f.iter().map(|v| v.parse::<usize>()).collect();
-        match parsed.as_deref() {
-            Ok([x, y, k]) if *x < nx && *y < ny => grid[y * nx + x] = Some(*k),
-            _ => bail!("{path:?} line {}: expected x,y,type inside the grid", i + 1),
-        }
-    }
-    Ok(grid)
-}
-
 fn parse_actions(s: &str, n: usize) -> anyhow::Result<Vec<ActionId>> {
     let a: Vec<ActionId> = s
         .split(',')
@@ -93,36 +53,6 @@ fn parse_actions(s: &str, n: usize) -> anyhow::Result<Vec<ActionId>> {
         bail!("--actions: indices must be in 0..{n}");
     }
     Ok(a)
-}
-
-type Area<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
-
-/// Draws the cells of a map panel, each coloured by `color(cx, cy)`, and returns the chart.
-fn map_panel<'a, 'b>(
-    area: &'a Area<'b>,
-    title: &str,
-    terrain: &Terrain,
-    color: impl Fn(usize, usize) -> RGBColor,
-) -> anyhow::Result<ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>> {
-    let (w, h) = terrain.extent();
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 18))
-        .margin(10)
-        .x_label_area_size(25)
-        .y_label_area_size(30)
-        .build_cartesian_2d(0.0..w, 0.0..h)?;
-    chart.configure_mesh().disable_mesh().draw()?;
-    let c = terrain.cell_m();
-    for cy in 0..terrain.ny() {
-        for cx in 0..terrain.nx() {
-            let (x0, y0) = (cx as f64 * c, cy as f64 * c);
-            chart.draw_series(std::iter::once(Rectangle::new(
-                [(x0, y0), (x0 + c, y0 + c)],
-                color(cx, cy).filled(),
-            )))?;
-        }
-    }
-    Ok(chart)
 }
 
 fn main() -> anyhow::Result<()> {
@@ -141,13 +71,18 @@ fn main() -> anyhow::Result<()> {
         .as_deref()
         .map(|s| parse_actions(s, n_actions))
         .transpose()?;
-    let learned = args
-        .learned_types
-        .as_ref()
-        .map(|p| read_learned(p, terrain.nx(), terrain.ny()))
-        .transpose()?;
+    let learned = match &args.learned_types {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {p:?}"))?;
+            Some(
+                parse_cells_csv(&text, terrain.nx(), terrain.ny())
+                    .with_context(|| format!("{p:?}"))?,
+            )
+        }
+        None => None,
+    };
 
-    // The rollout: the body after every primitive, and the centre-of-mass path.
+    // The rollout: the body after every primitive.
     let mut batch = SnakeBatch::new(cfg.clone(), args.seed, 1)?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let body_of = |b: &SnakeBatch| b.world().snake(0).centre_line(b.world().physics());
@@ -162,65 +97,17 @@ fn main() -> anyhow::Result<()> {
         bodies.push(body_of(&batch));
     }
 
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
-    let width = if learned.is_some() { 1200 } else { 620 };
-    let root = SVGBackend::new(&args.out, (width, 640)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let panels = if learned.is_some() {
-        let (l, r) = root.split_horizontally(width / 2);
-        vec![l, r]
-    } else {
-        vec![root.clone()]
+    let scene = Scene {
+        terrain: &terrain,
+        mdp: &cfg.mdp,
+        caption: format!(
+            "true terrain: carpet, sand, smooth, slope; {} primitives",
+            args.steps
+        ),
+        bodies: &bodies,
+        learned: learned.as_deref().map(|c| (c, "learned types".to_owned())),
     };
-    let title = format!(
-        "true terrain: carpet, sand, smooth, slope; {} primitives",
-        args.steps
-    );
-    let mut chart = map_panel(&panels[0], &title, &terrain, |x, y| {
-        terrain_color(terrain.type_at(x, y))
-    })?;
-    let c = terrain.cell_m();
-    let mark = |cells: &[[usize; 2]]| -> Vec<Circle<(f64, f64), i32>> {
-        cells
-            .iter()
-            .map(|&[x, y]| Circle::new(((x as f64 + 0.5) * c, (y as f64 + 0.5) * c), 8, BLACK))
-            .collect()
-    };
-    chart.draw_series(
-        mark(&cfg.mdp.goals)
-            .into_iter()
-            .map(|m| m.into_dyn())
-            .chain(cfg.mdp.hazards.iter().map(|&[x, y]| {
-                Cross::new(((x as f64 + 0.5) * c, (y as f64 + 0.5) * c), 8, RED).into_dyn()
-            })),
-    )?;
-    let n = bodies.len().max(2) as f64;
-    for (i, body) in bodies.iter().enumerate() {
-        let shade = (200.0 * (1.0 - i as f64 / (n - 1.0))) as u8;
-        let colour = RGBColor(shade, shade, 255);
-        chart.draw_series(LineSeries::new(
-            body.iter().map(|p| (p[0], p[1])),
-            colour.stroke_width(3),
-        ))?;
-    }
-    let com: Vec<(f64, f64)> = bodies
-        .iter()
-        .map(|b| {
-            let k = b.len() as f64;
-            let s = b.iter().fold((0.0, 0.0), |a, p| (a.0 + p[0], a.1 + p[1]));
-            (s.0 / k, s.1 / k)
-        })
-        .collect();
-    chart.draw_series(LineSeries::new(com, BLACK.stroke_width(1)))?;
-
-    if let Some(grid) = &learned {
-        map_panel(&panels[1], "learned types", &terrain, |x, y| {
-            grid[y * terrain.nx() + x].map_or(WHITE, learned_color)
-        })?;
-    }
-    root.present()?;
+    write_atomically(&args.out, scene_svg(&scene)?.as_bytes())?;
     println!(
         "wrote {} ({} primitives, {} episodes ended at a goal)",
         args.out.display(),

@@ -4,8 +4,16 @@
 //! and six learners that are not told `K*`: SC-Rmax learning `K` (`auto`), SC-Rmax told the
 //! true `K*`, told too few (`K* - 1`, at least 1) and too many (`2 K*`), Rmax and the
 //! known-type oracle. Writes `k_sweep.json` (per case and learner, samples to model precision
-//! and to the policy, the recovered `K`, clustering stability, and the bars), `k_sweep.csv`
-//! (one row per run) and `k_sweep.svg` (samples to model precision against `K*`).
+//! and to the policy, the final model error, the recovered `K`, clustering stability, and the
+//! bars), `k_sweep.csv` (one row per run) and `k_sweep.svg` (samples to model precision
+//! against `K*`).
+//!
+//! A wrong `K` can cost in three ways, and the bar counts any: it reaches model precision
+//! later (too many types split the data; too few cannot separate what differs), it reaches
+//! the policy later, or it settles on a model that stays wrong. The second is what too few types do when the two
+//! types they merge are close: the merged law's error on those states is below the precision
+//! threshold on average over all states, so the threshold is crossed early, but it never
+//! goes away. The final model error (mean over the last [`FINAL_EVALS`] evaluations) shows it.
 
 use super::{measure, run_config, run_jobs, Args, Job, VI};
 use agents::any_learner::{Clusters, LearnerKind, LearnerParams};
@@ -126,10 +134,15 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
             })
             .collect();
         println!(
-            "K* = {}: {}  | auto/k_true {:.3}, recovered K* on {}/{} seeds",
+            "K* = {}: {}  | auto/k_true {:.3}; policy over k_true: auto {:.2}, too small {:.2}, too large {:.2}; final model error over k_true: too small {:.2}, too large {:.2}; recovered K* on {}/{} seeds",
             case["true_k"],
             line.join(", "),
             case["auto_over_k_true"].as_f64().unwrap_or(f64::NAN),
+            case["auto_policy_over_k_true"].as_f64().unwrap_or(f64::NAN),
+            case["k_too_small_policy_over_k_true"].as_f64().unwrap_or(f64::NAN),
+            case["k_too_large_policy_over_k_true"].as_f64().unwrap_or(f64::NAN),
+            case["k_too_small_final_error_over_k_true"].as_f64().unwrap_or(f64::NAN),
+            case["k_too_large_final_error_over_k_true"].as_f64().unwrap_or(f64::NAN),
             case["learners"]["auto"]["recovered_true_k_seeds"],
             args.seeds
         );
@@ -143,13 +156,13 @@ type Run<'a> = (usize, Arm, Option<Clusters>, &'a RunTrace);
 
 fn write_csv(path: &Path, runs: &[Run], steps: usize) -> std::io::Result<()> {
     let mut out = String::from(
-        "true_k,arm,learner,clusters,seed,samples_to_model_precision,model_censored,samples_to_policy,policy_censored,final_n_types,final_type_ari,min_consecutive_ari,mean_consecutive_ari\n",
+        "true_k,arm,learner,clusters,seed,samples_to_model_precision,model_censored,samples_to_policy,policy_censored,final_model_error,final_n_types,final_type_ari,min_consecutive_ari,mean_consecutive_ari\n",
     );
     let mut seed = std::collections::HashMap::new();
     for &(k, arm, clusters, t) in runs {
         let s = seed.entry((k, arm.label())).or_insert(0u64);
         out.push_str(&format!(
-            "{k},{},{},{},{s},{},{},{},{},{},{:.4},{:.4},{:.6}\n",
+            "{k},{},{},{},{s},{},{},{},{},{:.5},{},{:.4},{:.4},{:.6}\n",
             arm.label(),
             t.learner.name(),
             clusters.map_or("-".to_string(), |c| c.to_string()),
@@ -157,6 +170,7 @@ fn write_csv(path: &Path, runs: &[Run], steps: usize) -> std::io::Result<()> {
             t.samples_to_model_precision.is_none(),
             t.samples_to_policy.unwrap_or(steps),
             t.samples_to_policy.is_none(),
+            final_model_error(t),
             t.final_n_types,
             t.final_type_ari,
             t.type_stability.min_ari,
@@ -165,6 +179,15 @@ fn write_csv(path: &Path, runs: &[Run], steps: usize) -> std::io::Result<()> {
         *s += 1;
     }
     std::fs::write(path, out)
+}
+
+/// Evaluations averaged into the final model error.
+const FINAL_EVALS: usize = 5;
+
+/// Mean L1 model error over the run's last [`FINAL_EVALS`] evaluations.
+fn final_model_error(t: &RunTrace) -> f64 {
+    let tail = &t.model_error[t.model_error.len().saturating_sub(FINAL_EVALS)..];
+    mean(tail.iter().copied())
 }
 
 fn mean(xs: impl Iterator<Item = f64>) -> f64 {
@@ -195,6 +218,8 @@ fn summarise(args: &Args, m: f64, runs: &[Run]) -> Value {
                     "clusters": clusters.map(|c| c.to_string()),
                     "samples_to_model_precision": measure(&group, args.steps, |t| t.samples_to_model_precision),
                     "samples_to_policy": measure(&group, args.steps, |t| t.samples_to_policy),
+                    "final_model_error_mean": mean(group.iter().map(|t| final_model_error(t))),
+                    "final_model_error_per_seed": group.iter().map(|t| final_model_error(t)).collect::<Vec<_>>(),
                     "final_n_types_per_seed": n_types,
                     "recovered_true_k_seeds": n_types.iter().filter(|&&k| k == true_k).count(),
                     "final_type_ari_mean": mean(group.iter().map(|t| t.final_type_ari)),
@@ -210,11 +235,39 @@ fn summarise(args: &Args, m: f64, runs: &[Run]) -> Value {
                 .unwrap_or(f64::NAN)
         };
         let ratio = |a: Arm| precision(a) / precision(Arm::TrueK);
+        let to_policy = |a: Arm| {
+            learners[a.label()]["samples_to_policy"]["mean"]
+                .as_f64()
+                .unwrap_or(f64::NAN)
+        };
+        let policy_ratio = |a: Arm| to_policy(a) / to_policy(Arm::TrueK);
+        let per_seed_error = |a: Arm| -> Vec<f64> {
+            runs.iter()
+                .filter(|r| r.0 == true_k && r.1 == a)
+                .map(|r| final_model_error(r.3))
+                .collect()
+        };
+        let truth_error = per_seed_error(Arm::TrueK);
+        let error_ratio =
+            |a: Arm| mean(per_seed_error(a).into_iter()) / mean(truth_error.iter().copied());
+        // Seeds on which the wrong K's final model is worse than the true K's (paired by seed).
+        let seeds_worse = |a: Arm| {
+            per_seed_error(a)
+                .iter()
+                .zip(&truth_error)
+                .filter(|(w, t)| w > t)
+                .count()
+        };
+        let measurably_worse = |a: Arm| {
+            ratio(a) >= WORSE
+                || policy_ratio(a) >= WORSE
+                || (error_ratio(a) >= WORSE && 10 * seeds_worse(a) >= 8 * truth_error.len())
+        };
         let seeds_recovered = learners["auto"]["recovered_true_k_seeds"]
             .as_u64()
             .unwrap_or(0);
         within &= ratio(Arm::Auto) <= 1.25;
-        worse &= ratio(Arm::TooFew) >= WORSE && ratio(Arm::TooMany) >= WORSE;
+        worse &= measurably_worse(Arm::TooFew) && measurably_worse(Arm::TooMany);
         recovered &= 10 * seeds_recovered >= 9 * args.seeds;
         cases.push(json!({
             "true_k": true_k,
@@ -222,6 +275,15 @@ fn summarise(args: &Args, m: f64, runs: &[Run]) -> Value {
             "auto_over_k_true": ratio(Arm::Auto),
             "k_too_small_over_k_true": ratio(Arm::TooFew),
             "k_too_large_over_k_true": ratio(Arm::TooMany),
+            "k_too_small_policy_over_k_true": policy_ratio(Arm::TooFew),
+            "k_too_large_policy_over_k_true": policy_ratio(Arm::TooMany),
+            "auto_policy_over_k_true": policy_ratio(Arm::Auto),
+            "k_too_small_final_error_over_k_true": error_ratio(Arm::TooFew),
+            "k_too_large_final_error_over_k_true": error_ratio(Arm::TooMany),
+            "k_too_small_final_error_worse_seeds": seeds_worse(Arm::TooFew),
+            "k_too_large_final_error_worse_seeds": seeds_worse(Arm::TooMany),
+            "k_too_small_measurably_worse": measurably_worse(Arm::TooFew),
+            "k_too_large_measurably_worse": measurably_worse(Arm::TooMany),
             "rmax_over_k_true": ratio(Arm::Rmax),
             "oracle_over_k_true": ratio(Arm::Oracle),
         }));
@@ -249,7 +311,7 @@ fn summarise(args: &Args, m: f64, runs: &[Run]) -> Value {
         "bars": {
             "auto_within_1_25x_of_k_true_every_case": within,
             "wrong_k_measurably_worse_every_case": worse,
-            "measurably_worse_means": format!("mean samples to model precision at least {WORSE} x that of K = K*"),
+            "measurably_worse_means": format!("mean samples to model precision, or to the policy, at least {WORSE} x that of K = K*, or mean final model error at least {WORSE} x that of K = K* and higher on at least 8 in 10 seeds (paired by seed)"),
             "auto_recovers_k_star_on_9_of_10_seeds_every_case": recovered,
         },
     })

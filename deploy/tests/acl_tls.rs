@@ -1,0 +1,379 @@
+//! The shipped mutual-TLS configs (deploy/acl/router-tls.json5, client-tls.json5) with a
+//! throwaway CA, certificates and passwords made at run time: a real `snakectl router`
+//! process on `tls/127.0.0.1:PORT`, a real learner and sim worker that reach it only through
+//! their TLS client configs, and in-test sessions of several identities. A role is granted
+//! only to a certificate of the lab CA whose common name and username both name it; a
+//! certificate of another CA, no certificate, or plain tcp gets no session at all.
+
+mod common;
+
+use common::acl::{
+    count_received, forged_batch, forged_policy, instantiate, spawn_node, start_router,
+    wait_worker_version, worker_versions, Credentials, FORGED_TRANSITIONS,
+};
+use common::Cluster;
+use deploy::children::free_port;
+use keyexprs::{decode, FleetKeys, Policy, Role, Source, ZenohArgs};
+use rcgen::{
+    BasicConstraints, CertificateParams, CertifiedIssuer, DistinguishedName, DnType,
+    ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose,
+};
+use std::io::Write;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+const FLEET: &str = "acltls";
+
+/// How long an identity the router must refuse is given to open a session.
+const REFUSAL_WAIT: Duration = Duration::from_secs(10);
+
+/// A certificate authority of its own: the lab's, or an impostor's.
+struct Authority(CertifiedIssuer<'static, KeyPair>);
+
+/// A certificate and its private key, as PEM files.
+struct CertFiles {
+    cert: PathBuf,
+    key: PathBuf,
+}
+
+impl Authority {
+    /// A fresh self-signed CA named `name`; its certificate is written to `<dir>/<name>.pem`.
+    fn new(name: &str, dir: &Path) -> (Self, PathBuf) {
+        let mut params = CertificateParams::default();
+        params.distinguished_name = DistinguishedName::new();
+        params.distinguished_name.push(DnType::CommonName, name);
+        params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+        params.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
+        let ca = CertifiedIssuer::self_signed(params, KeyPair::generate().unwrap()).unwrap();
+        let path = dir.join(format!("{name}.pem"));
+        std::fs::write(&path, ca.pem()).unwrap();
+        (Authority(ca), path)
+    }
+
+    /// A certificate with common name `cn` and the given subjectAltNames for `purpose`,
+    /// written to `<dir>/<file>.pem` and `<dir>/<file>.key` (mode 600).
+    fn issue(
+        &self,
+        cn: &str,
+        alt_names: &[&str],
+        purpose: ExtendedKeyUsagePurpose,
+        dir: &Path,
+        file: &str,
+    ) -> CertFiles {
+        let mut params =
+            CertificateParams::new(alt_names.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+                .unwrap();
+        params.distinguished_name = DistinguishedName::new();
+        params.distinguished_name.push(DnType::CommonName, cn);
+        params.key_usages = vec![KeyUsagePurpose::DigitalSignature];
+        params.extended_key_usages = vec![purpose];
+        params.use_authority_key_identifier_extension = true;
+        let key = KeyPair::generate().unwrap();
+        let cert = params.signed_by(&key, &*self.0).unwrap();
+        let files = CertFiles {
+            cert: dir.join(format!("{file}.pem")),
+            key: dir.join(format!("{file}.key")),
+        };
+        std::fs::write(&files.cert, cert.pem()).unwrap();
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&files.key)
+            .and_then(|mut f| f.write_all(key.serialize_pem().as_bytes()))
+            .unwrap();
+        files
+    }
+}
+
+/// The shipped client-tls.json5 for `user` with `password` and certificate `cert`,
+/// connecting to the router on 127.0.0.1:`port`, written to `<dir>/<name>.json5`.
+fn client_config(
+    dir: &Path,
+    name: &str,
+    port: u16,
+    (user, password): (&str, &str),
+    ca: &Path,
+    cert: &CertFiles,
+) -> PathBuf {
+    let out = dir.join(format!("{name}.json5"));
+    instantiate(
+        "acl/client-tls.json5",
+        &[
+            ("ROUTER_HOST:7447", &format!("127.0.0.1:{port}")),
+            ("\"USER\"", &format!("{user:?}")),
+            ("PASSWORD", password),
+            ("CA_FILE", &ca.display().to_string()),
+            ("NODE_CERT_FILE", &cert.cert.display().to_string()),
+            ("NODE_KEY_FILE", &cert.key.display().to_string()),
+        ],
+        &out,
+    );
+    out
+}
+
+/// Opens a session from a client config file, as a node's `--zenoh-config` does.
+async fn open(config: &Path) -> zenoh::Result<zenoh::Session> {
+    ZenohArgs {
+        fleet: FLEET.into(),
+        zenoh_config: Some(config.to_owned()),
+        ..ZenohArgs::default()
+    }
+    .open()
+    .await
+}
+
+/// The versions of the policies `sub` has received, and receives for `wait` more.
+async fn policy_versions(sub: &PolicySubscriber, wait: Duration) -> Vec<u64> {
+    let mut versions = Vec::new();
+    let deadline = Instant::now() + wait;
+    while let Ok(Ok(sample)) = tokio::time::timeout(
+        deadline.saturating_duration_since(Instant::now()),
+        sub.recv_async(),
+    )
+    .await
+    {
+        versions.push(
+            decode::<Policy>(&sample.payload().to_bytes())
+                .unwrap()
+                .version,
+        );
+    }
+    versions
+}
+
+type PolicySubscriber =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
+/// `access_control/<item>` of a shipped config, as JSON.
+fn acl_item(file: &str, item: &str) -> serde_json::Value {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+    let config = zenoh::Config::from_file(&path).unwrap();
+    serde_json::from_str(&config.get_json(&format!("access_control/{item}")).unwrap()).unwrap()
+}
+
+#[test]
+fn the_tls_router_enforces_the_tcp_routers_list() {
+    let (tcp, tls) = ("acl/router.json5", "acl/router-tls.json5");
+    for item in ["enabled", "default_permission", "rules", "policies"] {
+        assert_eq!(
+            acl_item(tcp, item),
+            acl_item(tls, item),
+            "access_control/{item} of {tls} differs from {tcp}'s"
+        );
+    }
+    let rules = acl_item(tcp, "rules");
+    assert!(rules.as_array().is_some_and(|r| r.len() > 10), "{rules}");
+    // The same subjects, each also bound to the certificate common name of its role.
+    let (tcp_subjects, tls_subjects) = (acl_item(tcp, "subjects"), acl_item(tls, "subjects"));
+    let (tcp_subjects, tls_subjects) = (
+        tcp_subjects.as_array().unwrap(),
+        tls_subjects.as_array().unwrap(),
+    );
+    assert_eq!(tcp_subjects.len(), tls_subjects.len());
+    for (a, b) in tcp_subjects.iter().zip(tls_subjects) {
+        assert_eq!(a["id"], b["id"]);
+        assert_eq!(a["usernames"], b["usernames"]);
+        assert_eq!(
+            b["cert_common_names"], a["usernames"],
+            "subject {}: the certificate must name the user's role",
+            a["id"]
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
+    let creds = Credentials::generate();
+    let port = free_port().unwrap();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let dir = std::env::temp_dir().join(format!("acl-tls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+
+    let (lab, ca) = Authority::new("lab-ca", &dir);
+    let (rogue, _) = Authority::new("rogue-ca", &dir);
+    let router_cert = lab.issue(
+        "router",
+        &["127.0.0.1", "localhost"],
+        ExtendedKeyUsagePurpose::ServerAuth,
+        &dir,
+        "router",
+    );
+    let client = ExtendedKeyUsagePurpose::ClientAuth;
+    let certs: Vec<(&str, CertFiles)> = ["learner", "sim", "watcher"]
+        .into_iter()
+        .map(|role| (role, lab.issue(role, &[], client.clone(), &dir, role)))
+        .collect();
+    let cert = |role: &str| &certs.iter().find(|(r, _)| *r == role).unwrap().1;
+    let user = |role: &'static str| (role, creds.password(role));
+    let config = |name: &str, role: &'static str| {
+        client_config(&dir, name, port, user(role), &ca, cert(role))
+    };
+
+    let users = dir.join("users.txt");
+    std::fs::write(&users, creds.dictionary()).unwrap();
+    let router_cfg = dir.join("router-tls.json5");
+    instantiate(
+        "acl/router-tls.json5",
+        &[
+            ("USERS_FILE", &users.display().to_string()),
+            ("CA_FILE", &ca.display().to_string()),
+            ("ROUTER_CERT_FILE", &router_cert.cert.display().to_string()),
+            ("ROUTER_KEY_FILE", &router_cert.key.display().to_string()),
+        ],
+        &router_cfg,
+    );
+    let _router = start_router(&router_cfg, &endpoint, port, &dir);
+
+    // (a) Real nodes and a watcher, each through its own TLS client config: sim transitions
+    // reach the learner, whose policies reach the watcher through policy/latest.
+    let watcher = open(&config("watcher", "watcher")).await.unwrap();
+    let c = Cluster::around(FLEET, endpoint.clone(), watcher);
+    let mut learner = spawn_node(
+        &c,
+        "learner",
+        &config("learner", "learner"),
+        "learner",
+        &["--publish-interval-ms", "100", "--ack-interval-ms", "200"],
+    );
+    let sim_cfg = config("sim", "sim");
+    let mut w0 = spawn_node(
+        &c,
+        "w0",
+        &sim_cfg,
+        "sim-worker",
+        &["--id", "w0", "--rate", "500", "--envs", "2"],
+    );
+    let first = c
+        .wait_policy(Duration::from_secs(20), |p| p.version >= 2)
+        .await;
+    assert!(first.sim_transitions > 0);
+    c.wait_alive(Role::Sim, "w0", Duration::from_secs(10)).await;
+
+    // (c, d) No session without a certificate of the lab CA, and none over plain tcp, even
+    // with the right password (the sim's config, cert and password opened a session above).
+    let impostor_cert = rogue.issue("learner", &[], client.clone(), &dir, "impostor");
+    let impostor = client_config(&dir, "impostor", port, user("learner"), &ca, &impostor_cert);
+    let mut no_cert = zenoh::Config::from_file(&sim_cfg).unwrap();
+    no_cert
+        .insert_json5("transport/link/tls/enable_mtls", "false")
+        .unwrap();
+    let plain_tcp = ZenohArgs {
+        fleet: FLEET.into(),
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        zenoh_config: Some(sim_cfg.clone()),
+        ..ZenohArgs::default()
+    }
+    .config()
+    .unwrap();
+    let refused = [
+        (
+            "a certificate of another CA",
+            zenoh::Config::from_file(&impostor).unwrap(),
+        ),
+        ("no client certificate", no_cert),
+        ("plain tcp", plain_tcp),
+    ];
+    for (what, cfg) in refused {
+        let started = Instant::now();
+        let why = match tokio::time::timeout(REFUSAL_WAIT, zenoh::open(cfg)).await {
+            Ok(Ok(_)) => panic!("a client with {what} opened a session"),
+            Ok(Err(e)) => e.to_string(),
+            Err(_) => format!("no session within {REFUSAL_WAIT:?}"),
+        };
+        eprintln!("{what}: refused in {:?}: {why}", started.elapsed());
+    }
+
+    // (b) Valid certificates without the role for the key: a watcher and a sim worker try to
+    // publish policies and transitions they may not; so does a client holding the learner's
+    // password but the watcher's certificate (it matches no subject: everything is denied).
+    let keys = FleetKeys::new(FLEET).unwrap();
+    let sim = open(&config("sim-session", "sim")).await.unwrap();
+    let mixed_cfg = client_config(&dir, "mixed", port, user("learner"), &ca, cert("watcher"));
+    let mixed = open(&mixed_cfg).await.unwrap();
+    let learner_user = open(&config("learner-session", "learner")).await.unwrap();
+    // Every policy a sim-role subscriber is handed (the worker reports only those it
+    // switches to, and may skip one superseded at once).
+    let sim_reader = open(&config("sim-reader", "sim")).await.unwrap();
+    let sim_sub = sim_reader.declare_subscriber(keys.policy()).await.unwrap();
+    // Nor is it handed policies (another session: a session's own puts reach its own
+    // subscribers without the router).
+    let mixed_reader = open(&mixed_cfg).await.unwrap();
+    let mixed_sub = mixed_reader
+        .declare_subscriber(keys.policy())
+        .await
+        .unwrap();
+    // A fresh client drops puts until the router has told it who subscribes: give every
+    // session, intruders and controls alike, the same time to learn it.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let forbidden = 1_000_000_000;
+    let policy_puts = [
+        (&c.session, forbidden),
+        (&sim, forbidden + 1),
+        (&mixed, forbidden + 2),
+    ];
+    for (session, version) in policy_puts {
+        session
+            .put(keys.policy(), forged_policy(FLEET, version))
+            .await
+            .unwrap();
+    }
+    let intruders = [
+        (&c.session, Source::Sim, "intruder"),
+        (&sim, Source::Real, "intruder2"),
+        (&mixed, Source::Sim, "intruder3"),
+    ];
+    for (session, source, worker) in intruders {
+        session
+            .put(
+                keys.transitions(source, worker).unwrap(),
+                forged_batch(FLEET, source, worker),
+            )
+            .await
+            .unwrap();
+    }
+
+    // Controls: the same payloads from sessions whose certificate and user name the role.
+    sim.put(
+        keys.transitions(Source::Sim, "control").unwrap(),
+        forged_batch(FLEET, Source::Sim, "control"),
+    )
+    .await
+    .unwrap();
+    let allowed = 2_000_000_000;
+    learner_user
+        .put(keys.policy(), forged_policy(FLEET, allowed))
+        .await
+        .unwrap();
+    wait_worker_version(&c, "w0", allowed, Duration::from_secs(10)).await;
+    let handed = policy_versions(&sim_sub, Duration::from_millis(300)).await;
+    assert!(handed.contains(&allowed), "{handed:?}");
+    let versions = worker_versions(&c, "w0");
+    assert!(
+        !(forbidden..=forbidden + 2).any(|v| versions.contains(&v) || handed.contains(&v)),
+        "an unauthorised policy reached a sim worker: {versions:?} {handed:?}"
+    );
+    assert_eq!(
+        count_received(&mixed_sub, Duration::from_millis(300)).await,
+        0,
+        "a client matching no subject was handed policies"
+    );
+
+    let _ = c.summary(&mut w0);
+    let l = c.summary(&mut learner);
+    let per = l["per_worker"].as_object().unwrap();
+    assert!(per["w0"].as_u64().unwrap() > 0);
+    assert_eq!(per["control"].as_u64(), Some(FORGED_TRANSITIONS as u64));
+    for intruder in ["intruder", "intruder2", "intruder3"] {
+        assert!(
+            !per.contains_key(intruder),
+            "{intruder}'s transitions reached the learner"
+        );
+    }
+    assert_eq!(l["real_transitions"], 0);
+    assert_eq!(l["rejected"]["malformed"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&c.dir);
+}
