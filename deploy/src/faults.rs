@@ -540,25 +540,20 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
                 t0 = Instant::now();
                 wait_until(within, || runs_of(&obs_now(&obs).acked, id) > runs_before).await
             }
-            Fault::KillBridge => {
+            Fault::KillBridge | Fault::KillBridgeCut => {
+                let cut = fault == Fault::KillBridgeCut;
+                if cut {
+                    proxy.cut();
+                    // Longer than a motion primitive: the robot journals at least one
+                    // transition nobody else has.
+                    tokio::time::sleep(pause(&mut rng, 2500..4000)).await;
+                }
                 if let Some(b) = senders.get_mut(ROBOT) {
                     b.kill();
                 }
-                tokio::time::sleep(pause(&mut rng, 200..2000)).await;
-                let before = robot_killed(&obs, &cluster.journal())?;
-                senders.insert(ROBOT, cluster.spawn(ROBOT)?);
-                t0 = Instant::now();
-                wait_until(within, || acked_beyond(&obs, &before)).await
-            }
-            Fault::KillBridgeCut => {
-                proxy.cut();
-                // Longer than a motion primitive: the robot journals at least one
-                // transition nobody else has.
-                tokio::time::sleep(pause(&mut rng, 2500..4000)).await;
-                if let Some(b) = senders.get_mut(ROBOT) {
-                    b.kill();
+                if cut {
+                    proxy.restore();
                 }
-                proxy.restore();
                 tokio::time::sleep(pause(&mut rng, 200..2000)).await;
                 let before = robot_killed(&obs, &cluster.journal())?;
                 senders.insert(ROBOT, cluster.spawn(ROBOT)?);

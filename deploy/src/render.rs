@@ -154,13 +154,7 @@ impl SnakeTruth {
 
     /// Draws `p` to `out` (and its CSV) and reports what it drew.
     fn draw(&self, p: &Policy, out: &Path) -> anyhow::Result<Rendered> {
-        let known: Vec<Option<u32>> = p
-            .types
-            .iter()
-            .zip(&p.knownness)
-            .map(|(&t, &k)| (k > 0.0).then_some(t))
-            .collect();
-        let cells = cell_majority(&self.grid, &known);
+        let cells = learned_cells(&self.grid, p);
         let score = agreement(&self.terrain, &cells);
         let scene = Scene {
             terrain: &self.terrain,
@@ -281,4 +275,16 @@ fn report(r: &Rendered, json: bool) -> anyhow::Result<()> {
         println!("{}", r.line());
     }
     Ok(())
+}
+
+/// The learned type of every cell of `grid` in `p`: the majority over the cell's headings
+/// whose known-ness is above 0 (`None`: no such heading).
+pub fn learned_cells(grid: &SnakeGrid, p: &Policy) -> Vec<Option<u32>> {
+    let known: Vec<Option<u32>> = p
+        .types
+        .iter()
+        .zip(&p.knownness)
+        .map(|(&t, &k)| (k > 0.0).then_some(t))
+        .collect();
+    cell_majority(grid, &known)
 }

@@ -6,12 +6,13 @@
 mod common;
 
 use common::acl::{
-    count_received, forged_batch, forged_policy, instantiate, spawn_node, start_router,
-    wait_worker_version, worker_versions, Credentials, FORGED_TRANSITIONS,
+    count_received, forged_policy, fresh_dir, instantiate, put_forged_batch,
+    start_learner_and_worker, start_router, stop_and_check_the_learner, wait_worker_version,
+    worker_versions, Credentials,
 };
 use common::Cluster;
 use deploy::children::free_port;
-use keyexprs::{robot::EStop, FleetKeys, Mode, Role, Source, ZenohArgs, SCHEMA_VERSION};
+use keyexprs::{robot::EStop, FleetKeys, Mode, Source, ZenohArgs, SCHEMA_VERSION};
 use std::time::Duration;
 
 const FLEET: &str = "acl";
@@ -33,11 +34,8 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
     let creds = Credentials::generate();
     let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let dir = std::env::temp_dir().join(format!("acl-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let users = dir.join("users.txt");
-    std::fs::write(&users, creds.dictionary()).unwrap();
+    let dir = fresh_dir("acl");
+    let users = creds.write_dictionary(&dir);
     let router_cfg = dir.join("router.json5");
     instantiate(
         "acl/router.json5",
@@ -62,26 +60,8 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
         .unwrap();
     let c = Cluster::around(FLEET, endpoint.clone(), watcher);
     let cfg = |role: &str| dir.join(format!("{role}.json5"));
-    let mut learner = spawn_node(
-        &c,
-        "learner",
-        &cfg("learner"),
-        "learner",
-        &["--publish-interval-ms", "100", "--ack-interval-ms", "200"],
-    );
-    let mut w0 = spawn_node(
-        &c,
-        "w0",
-        &cfg("sim"),
-        "sim-worker",
-        &["--id", "w0", "--rate", "500", "--envs", "2"],
-    );
     // The watcher may read: it sees the learner's policies through policy/latest.
-    let first = c
-        .wait_policy(Duration::from_secs(30), |p| p.version >= 2)
-        .await;
-    assert!(first.sim_transitions > 0);
-    c.wait_alive(Role::Sim, "w0", Duration::from_secs(10)).await;
+    let (mut learner, mut w0) = start_learner_and_worker(&c, &cfg("learner"), &cfg("sim")).await;
 
     // Wrong or missing credentials: no session at all.
     for (user, pw) in [("sim", "not-the-password"), ("nobody", "x")] {
@@ -107,19 +87,8 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
     sim.put(keys.policy(), forged_policy(FLEET, forbidden + 1))
         .await
         .unwrap();
-    c.session
-        .put(
-            keys.transitions(Source::Sim, "intruder").unwrap(),
-            forged_batch(FLEET, Source::Sim, "intruder"),
-        )
-        .await
-        .unwrap();
-    sim.put(
-        keys.transitions(Source::Real, "intruder2").unwrap(),
-        forged_batch(FLEET, Source::Real, "intruder2"),
-    )
-    .await
-    .unwrap();
+    put_forged_batch(&c.session, FLEET, Source::Sim, "intruder").await;
+    put_forged_batch(&sim, FLEET, Source::Real, "intruder2").await;
 
     // The e-stop reaches a robot only, and only from an operator.
     let robot = session_as(&endpoint, "robot", creds.password("robot"))
@@ -160,12 +129,7 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
     );
 
     // Controls: the same payloads from the roles that may put them do arrive.
-    sim.put(
-        keys.transitions(Source::Sim, "control").unwrap(),
-        forged_batch(FLEET, Source::Sim, "control"),
-    )
-    .await
-    .unwrap();
+    put_forged_batch(&sim, FLEET, Source::Sim, "control").await;
     let learner_user = session_as(&endpoint, "learner", creds.password("learner"))
         .await
         .unwrap();
@@ -181,18 +145,6 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
         "an unauthorised policy reached the worker: {versions:?}"
     );
 
-    let _ = c.summary(&mut w0);
-    let l = c.summary(&mut learner);
-    let per = l["per_worker"].as_object().unwrap();
-    assert!(per["w0"].as_u64().unwrap() > 0);
-    assert_eq!(per["control"].as_u64(), Some(FORGED_TRANSITIONS as u64));
-    for intruder in ["intruder", "intruder2"] {
-        assert!(
-            !per.contains_key(intruder),
-            "{intruder}'s transitions reached the learner"
-        );
-    }
-    assert_eq!(l["real_transitions"], 0);
-    assert_eq!(l["rejected"]["malformed"], 0);
+    stop_and_check_the_learner(&c, &mut learner, &mut w0, &["intruder", "intruder2"]);
     let _ = std::fs::remove_dir_all(&dir);
 }

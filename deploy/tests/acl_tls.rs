@@ -8,12 +8,13 @@
 mod common;
 
 use common::acl::{
-    count_received, forged_batch, forged_policy, instantiate, spawn_node, start_router,
-    wait_worker_version, worker_versions, Credentials, FORGED_TRANSITIONS,
+    count_received, forged_policy, fresh_dir, instantiate, put_forged_batch,
+    start_learner_and_worker, start_router, stop_and_check_the_learner, wait_worker_version,
+    worker_versions, Credentials,
 };
 use common::Cluster;
 use deploy::children::free_port;
-use keyexprs::{decode, FleetKeys, Policy, Role, Source, ZenohArgs};
+use keyexprs::{decode, FleetKeys, Policy, Source, ZenohArgs};
 use rcgen::{
     BasicConstraints, CertificateParams, CertifiedIssuer, DistinguishedName, DnType,
     ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose,
@@ -188,9 +189,7 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     let creds = Credentials::generate();
     let port = free_port().unwrap();
     let endpoint = format!("tls/127.0.0.1:{port}");
-    let dir = std::env::temp_dir().join(format!("acl-tls-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = fresh_dir("acl-tls");
 
     let (lab, ca) = Authority::new("lab-ca", &dir);
     let (rogue, _) = Authority::new("rogue-ca", &dir);
@@ -212,8 +211,7 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
         client_config(&dir, name, port, user(role), &ca, cert(role))
     };
 
-    let users = dir.join("users.txt");
-    std::fs::write(&users, creds.dictionary()).unwrap();
+    let users = creds.write_dictionary(&dir);
     let router_cfg = dir.join("router-tls.json5");
     instantiate(
         "acl/router-tls.json5",
@@ -231,26 +229,9 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     // reach the learner, whose policies reach the watcher through policy/latest.
     let watcher = open(&config("watcher", "watcher")).await.unwrap();
     let c = Cluster::around(FLEET, endpoint.clone(), watcher);
-    let mut learner = spawn_node(
-        &c,
-        "learner",
-        &config("learner", "learner"),
-        "learner",
-        &["--publish-interval-ms", "100", "--ack-interval-ms", "200"],
-    );
     let sim_cfg = config("sim", "sim");
-    let mut w0 = spawn_node(
-        &c,
-        "w0",
-        &sim_cfg,
-        "sim-worker",
-        &["--id", "w0", "--rate", "500", "--envs", "2"],
-    );
-    let first = c
-        .wait_policy(Duration::from_secs(20), |p| p.version >= 2)
-        .await;
-    assert!(first.sim_transitions > 0);
-    c.wait_alive(Role::Sim, "w0", Duration::from_secs(10)).await;
+    let (mut learner, mut w0) =
+        start_learner_and_worker(&c, &config("learner", "learner"), &sim_cfg).await;
 
     // (c, d) No session without a certificate of the lab CA, and none over plain tcp, even
     // with the right password (the sim's config, cert and password opened a session above).
@@ -326,22 +307,11 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
         (&mixed, Source::Sim, "intruder3"),
     ];
     for (session, source, worker) in intruders {
-        session
-            .put(
-                keys.transitions(source, worker).unwrap(),
-                forged_batch(FLEET, source, worker),
-            )
-            .await
-            .unwrap();
+        put_forged_batch(session, FLEET, source, worker).await;
     }
 
     // Controls: the same payloads from sessions whose certificate and user name the role.
-    sim.put(
-        keys.transitions(Source::Sim, "control").unwrap(),
-        forged_batch(FLEET, Source::Sim, "control"),
-    )
-    .await
-    .unwrap();
+    put_forged_batch(&sim, FLEET, Source::Sim, "control").await;
     let allowed = 2_000_000_000;
     learner_user
         .put(keys.policy(), forged_policy(FLEET, allowed))
@@ -361,19 +331,12 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
         "a client matching no subject was handed policies"
     );
 
-    let _ = c.summary(&mut w0);
-    let l = c.summary(&mut learner);
-    let per = l["per_worker"].as_object().unwrap();
-    assert!(per["w0"].as_u64().unwrap() > 0);
-    assert_eq!(per["control"].as_u64(), Some(FORGED_TRANSITIONS as u64));
-    for intruder in ["intruder", "intruder2", "intruder3"] {
-        assert!(
-            !per.contains_key(intruder),
-            "{intruder}'s transitions reached the learner"
-        );
-    }
-    assert_eq!(l["real_transitions"], 0);
-    assert_eq!(l["rejected"]["malformed"], 0);
+    stop_and_check_the_learner(
+        &c,
+        &mut learner,
+        &mut w0,
+        &["intruder", "intruder2", "intruder3"],
+    );
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&c.dir);
 }

@@ -6,9 +6,10 @@ mod common;
 
 use common::Cluster;
 use deploy::children::ChildProc;
+use deploy::render::learned_cells;
 use keyexprs::{Policy, Role};
 use sim::mdp::SnakeGrid;
-use sim::render::{agreement, cell_majority, parse_cells_csv};
+use sim::render::{agreement, parse_cells_csv};
 use sim::{SimConfig, Terrain};
 use std::time::{Duration, Instant};
 
@@ -22,18 +23,6 @@ fn failure(c: &Cluster, child: &mut ChildProc, limit: Duration) -> String {
         child.name
     );
     log
-}
-
-/// The cell map `snakectl render` must draw for `p`: the majority over each cell's headings
-/// with known-ness above 0.
-fn expected_cells(p: &Policy) -> Vec<Option<u32>> {
-    let known: Vec<Option<u32>> = p
-        .types
-        .iter()
-        .zip(&p.knownness)
-        .map(|(&t, &k)| (k > 0.0).then_some(t))
-        .collect();
-    cell_majority(&SnakeGrid { nx: 8, ny: 8 }, &known)
 }
 
 /// The latest policy once two reads 500 ms apart agree on the version (bounded).
@@ -109,7 +98,7 @@ async fn render_draws_the_live_learners_type_map_and_refuses_a_wrong_env_or_no_l
         "a header and one line per cell"
     );
     let cells = parse_cells_csv(&csv, 8, 8).unwrap();
-    assert_eq!(cells, expected_cells(&served));
+    assert_eq!(cells, learned_cells(&SnakeGrid { nx: 8, ny: 8 }, &served));
     assert_eq!(drawn["known_cells"], cells.iter().flatten().count());
     let terrain = Terrain::from_config(&SimConfig::default().terrain).unwrap();
     match agreement(&terrain, &cells) {

@@ -5,10 +5,12 @@
 use super::{snakectl, Cluster};
 use agents::Transition;
 use deploy::children::ChildProc;
-use keyexprs::{encode, PackedTransitions, Policy, Source, TransitionBatch, SCHEMA_VERSION};
+use keyexprs::{
+    encode, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch, SCHEMA_VERSION,
+};
 use rand::distr::{Alphanumeric, SampleString};
 use std::borrow::Cow;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// The usernames of the shipped list, one per role.
@@ -32,10 +34,21 @@ impl Credentials {
         &self.0.iter().find(|(u, _)| *u == user).unwrap().1
     }
 
-    /// The router's `user:password` dictionary.
-    pub fn dictionary(&self) -> String {
-        self.0.iter().map(|(u, p)| format!("{u}:{p}\n")).collect()
+    /// Writes the router's `user:password` dictionary to `dir/users.txt`; returns its path.
+    pub fn write_dictionary(&self, dir: &Path) -> PathBuf {
+        let users = dir.join("users.txt");
+        let text: String = self.0.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
+        std::fs::write(&users, text).unwrap();
+        users
     }
+}
+
+/// A fresh, empty `<temp>/<name>-<pid>` directory.
+pub fn fresh_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
 }
 
 /// The shipped `template` (relative to deploy/) with each `(from, to)` replaced, written to
@@ -107,6 +120,58 @@ pub fn forged_policy(fleet: &str, version: u64) -> Vec<u8> {
     .unwrap()
 }
 
+/// A learner and a sim worker `w0` through their own client configs; returns once the
+/// learner published a policy (version 2 or later, resting on sim transitions) and `w0` is alive.
+pub async fn start_learner_and_worker(
+    c: &Cluster,
+    learner_cfg: &Path,
+    sim_cfg: &Path,
+) -> (ChildProc, ChildProc) {
+    let learner = spawn_node(
+        c,
+        "learner",
+        learner_cfg,
+        "learner",
+        &["--publish-interval-ms", "100", "--ack-interval-ms", "200"],
+    );
+    let w0 = spawn_node(
+        c,
+        "w0",
+        sim_cfg,
+        "sim-worker",
+        &["--id", "w0", "--rate", "500", "--envs", "2"],
+    );
+    let first = c
+        .wait_policy(Duration::from_secs(30), |p| p.version >= 2)
+        .await;
+    assert!(first.sim_transitions > 0);
+    c.wait_alive(Role::Sim, "w0", Duration::from_secs(10)).await;
+    (learner, w0)
+}
+
+/// Stops `w0` and the learner and checks the learner's summary: `w0`'s and the `control`
+/// sender's transitions were folded, none of `intruders`', no real ones, nothing malformed.
+pub fn stop_and_check_the_learner(
+    c: &Cluster,
+    learner: &mut ChildProc,
+    w0: &mut ChildProc,
+    intruders: &[&str],
+) {
+    let _ = c.summary(w0);
+    let l = c.summary(learner);
+    let per = l["per_worker"].as_object().unwrap();
+    assert!(per["w0"].as_u64().unwrap() > 0);
+    assert_eq!(per["control"].as_u64(), Some(FORGED_TRANSITIONS as u64));
+    for intruder in intruders {
+        assert!(
+            !per.contains_key(*intruder),
+            "{intruder}'s transitions reached the learner"
+        );
+    }
+    assert_eq!(l["real_transitions"], 0);
+    assert_eq!(l["rejected"]["malformed"], 0);
+}
+
 /// The number of transitions in a [`forged_batch`].
 pub const FORGED_TRANSITIONS: usize = 50;
 
@@ -135,6 +200,18 @@ pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
         transitions: PackedTransitions::from_transitions(&ts),
     })
     .unwrap()
+}
+
+/// Puts a [`forged_batch`] from `worker` on its transition key of fleet `fleet`.
+pub async fn put_forged_batch(session: &zenoh::Session, fleet: &str, source: Source, worker: &str) {
+    let keys = FleetKeys::new(fleet).unwrap();
+    session
+        .put(
+            keys.transitions(source, worker).unwrap(),
+            forged_batch(fleet, source, worker),
+        )
+        .await
+        .unwrap();
 }
 
 /// The policy versions a worker reported switching to.
