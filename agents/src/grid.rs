@@ -217,6 +217,19 @@ impl GridWorld {
         })
     }
 
+    /// The same layout with its outcome noise drawn from `seed` instead of the layout seed,
+    /// so that several instances of one layout (the fleet's sim workers) draw different
+    /// outcome streams.
+    pub fn with_noise_seed(mut self, seed: u64) -> Self {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self
+    }
+
+    /// Back to the start state (a new episode).
+    pub fn reset(&mut self) {
+        self.state = self.spec.task.start;
+    }
+
     /// The layout parameters.
     pub fn config(&self) -> &GridConfig {
         &self.cfg

@@ -13,8 +13,9 @@
 //! grid shares one spec), so `--sim-config` must be the learner's for the true map to be the
 //! one the fleet runs on.
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::Args;
+use keyexprs::latest::newest_policy;
 use keyexprs::{decode, FleetKeys, Policy, ZenohArgs};
 use serde::Serialize;
 use sim::mdp::{snake_spec, SnakeGrid};
@@ -103,10 +104,7 @@ struct SnakeTruth {
 
 impl SnakeTruth {
     fn load(path: Option<&Path>) -> anyhow::Result<Self> {
-        let cfg = match path {
-            Some(p) => SimConfig::load(p).with_context(|| format!("sim config {}", p.display()))?,
-            None => SimConfig::default(),
-        };
+        let cfg = SimConfig::load_or_default(path)?;
         let terrain = Terrain::from_config(&cfg.terrain)?;
         let spec = snake_spec(&cfg);
         Ok(SnakeTruth {
@@ -209,7 +207,9 @@ pub async fn run(args: &RenderArgs) -> anyhow::Result<Rendered> {
         None
     };
     let timeout = Duration::from_millis(args.timeout_ms);
-    let latest = latest_policy(&session, &keys, timeout).await?;
+    let latest = newest_policy(&session, &keys, timeout)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     let Some(first) = latest else {
         bail!(
             "no learner answered {} within {} ms (is a learner of fleet {:?} running and \
@@ -243,29 +243,6 @@ pub async fn run(args: &RenderArgs) -> anyhow::Result<Rendered> {
     }
     session.close().await.map_err(anyhow::Error::from_boxed)?;
     Ok(last)
-}
-
-/// The newest decodable policy answering `policy/latest` within `timeout`.
-async fn latest_policy(
-    session: &zenoh::Session,
-    keys: &FleetKeys,
-    timeout: Duration,
-) -> anyhow::Result<Option<Policy>> {
-    let replies = session
-        .get(keys.policy_latest())
-        .timeout(timeout)
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    let mut best: Option<Policy> = None;
-    while let Ok(reply) = replies.recv_async().await {
-        let Ok(sample) = reply.result() else { continue };
-        match decode::<Policy>(&sample.payload().to_bytes()) {
-            Ok(p) if best.as_ref().is_none_or(|b| p.version > b.version) => best = Some(p),
-            Ok(_) => {}
-            Err(e) => tracing::warn!("undecodable policy reply: {e}"),
-        }
-    }
-    Ok(best)
 }
 
 fn report(r: &Rendered, json: bool) -> anyhow::Result<()> {

@@ -8,11 +8,13 @@
 //! - [`keys`]: the key expressions; [`batch`]: transitions; [`policy`]; [`ack`]; [`stats`].
 //! - [`codec`]: postcard with a schema version and encoding strings, JSON views.
 //! - [`session`]: the shared `--connect/--listen/--mode/--zenoh-config` options.
+//! - [`latest`]: the `policy/latest` query of a late joiner or a tool.
 
 pub mod ack;
 pub mod batch;
 pub mod codec;
 pub mod keys;
+pub mod latest;
 pub mod logging;
 pub mod policy;
 pub mod presence;

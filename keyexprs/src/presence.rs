@@ -4,6 +4,7 @@
 use crate::keys::{FleetKeys, Role};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+use std::time::Duration;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::SampleKind;
 use zenoh::Session;
@@ -51,5 +52,19 @@ impl LearnerPresence {
     /// Whether any learner is up now.
     pub fn any_alive(&self) -> bool {
         self.alive.load(Ordering::Acquire) > 0
+    }
+
+    /// How long what is unacknowledged must have waited before it is resent: `None` while no
+    /// learner is up; zero when a learner (re)appeared since the last call (`seen` holds the
+    /// [`Self::appearances`] of that call); `resend_after` otherwise.
+    pub fn resend_delay(&self, seen: &mut u64, resend_after: Duration) -> Option<Duration> {
+        let now_seen = self.appearances();
+        let after = if now_seen != *seen {
+            *seen = now_seen;
+            Duration::ZERO
+        } else {
+            resend_after
+        };
+        self.any_alive().then_some(after)
     }
 }

@@ -60,6 +60,17 @@ impl ZenohArgs {
         }
     }
 
+    /// Arguments of a router listening on `endpoint`: the hub a tool or a test runs in its
+    /// own process for nodes that connect to it as clients.
+    pub fn router_on(fleet: &str, endpoint: &str) -> Self {
+        ZenohArgs {
+            fleet: fleet.to_owned(),
+            listen: vec![endpoint.to_owned()],
+            mode: Some(Mode::Router),
+            ..ZenohArgs::default()
+        }
+    }
+
     /// These options as command-line arguments, to hand to a child process.
     pub fn to_cli(&self) -> Vec<String> {
         let mut out = vec!["--fleet".to_owned(), self.fleet.clone()];

@@ -2,7 +2,7 @@
 //! bad batches, checkpoint and resume, and a plain-Zenoh JSON client.
 
 use keyexprs::{
-    decode, encode, Ack, FleetKeys, LearnerStats, Mode, PackedTransitions, Policy, Role, Source,
+    decode, encode, Ack, FleetKeys, LearnerStats, PackedTransitions, Policy, Role, Source,
     TransitionBatch, ZenohArgs, SCHEMA_VERSION,
 };
 use sim::worker::EnvArgs;
@@ -69,15 +69,7 @@ impl Rig {
             .unwrap()
             .port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let session = ZenohArgs {
-            fleet: fleet.into(),
-            listen: vec![endpoint.clone()],
-            mode: Some(Mode::Router),
-            ..ZenohArgs::default()
-        }
-        .open()
-        .await
-        .unwrap();
+        let session = ZenohArgs::router_on(fleet, &endpoint).open().await.unwrap();
         let dir = std::env::temp_dir().join(format!("learner-{fleet}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();

@@ -20,6 +20,7 @@ use crate::hardware::Hardware;
 use crate::journal::Journal;
 use crate::safety::SafetyLimits;
 use anyhow::Context;
+use keyexprs::latest;
 use keyexprs::presence::LearnerPresence;
 use keyexprs::robot::{BridgeStats, EStop, JournalStats, PoseMsg};
 use keyexprs::{
@@ -64,10 +65,7 @@ pub struct Bridge {
 
 /// The MDP the bridge acts in: the learner's snake spec for `cfg.sim_config`.
 pub fn load_sim_config(cfg: &BridgeConfig) -> anyhow::Result<SimConfig> {
-    Ok(match &cfg.sim_config {
-        None => SimConfig::default(),
-        Some(p) => SimConfig::load(p).with_context(|| format!("sim config {}", p.display()))?,
-    })
+    Ok(SimConfig::load_or_default(cfg.sim_config.as_deref())?)
 }
 
 /// The hardware backend and, for the virtual robot, its valve probe.
@@ -361,18 +359,10 @@ async fn fetch_latest_policy(
     inputs: &Inputs,
     f: &PolicyFilter,
 ) {
-    let replies = match session
-        .get(keys.policy_latest())
-        .timeout(Duration::from_secs(1))
-        .await
+    let offer = |bytes: &[u8]| f.offer(inputs, bytes);
+    if let Err(e) = latest::fetch_latest_policy(session, keys, Duration::from_secs(1), offer).await
     {
-        Ok(r) => r,
-        Err(e) => return tracing::warn!("policy/latest query failed: {e}"),
-    };
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            f.offer(inputs, &sample.payload().to_bytes());
-        }
+        tracing::warn!("policy/latest query failed: {e}");
     }
 }
 
@@ -485,14 +475,7 @@ impl Courier {
             }
             self.take_acks()?;
             self.retry_held(&send)?;
-            let now_seen = self.learners.appearances();
-            let after = if now_seen != seen {
-                seen = now_seen;
-                Duration::ZERO
-            } else {
-                resend_after
-            };
-            if self.learners.any_alive() {
+            if let Some(after) = self.learners.resend_delay(&mut seen, resend_after) {
                 for p in self.journal.due(Instant::now(), after) {
                     self.batches_resent += 1;
                     send(p);

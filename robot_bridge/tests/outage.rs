@@ -10,7 +10,7 @@
 //! (`cargo build --release -p learner -p sim` builds them; the workspace test run does).
 
 use keyexprs::robot::BridgeStats;
-use keyexprs::{FleetKeys, Mode, Role, ZenohArgs};
+use keyexprs::{FleetKeys, Role, ZenohArgs};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::sync::{Arc, Mutex};
@@ -100,15 +100,7 @@ async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let router = ZenohArgs {
-        fleet: fleet.into(),
-        listen: vec![endpoint.clone()],
-        mode: Some(Mode::Router),
-        ..ZenohArgs::default()
-    }
-    .open()
-    .await
-    .unwrap();
+    let router = ZenohArgs::router_on(fleet, &endpoint).open().await.unwrap();
     let keys = FleetKeys::new(fleet).unwrap();
     let latest: Arc<Mutex<Option<BridgeStats>>> = Arc::default();
     let _stats = {

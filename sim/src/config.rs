@@ -26,6 +26,14 @@ pub enum ConfigError {
     /// A value is out of its range.
     #[error("invalid config: {0}")]
     Invalid(String),
+    /// A config file that did not parse or validate.
+    #[error("sim config {path}: {source}")]
+    InFile {
+        /// The file.
+        path: String,
+        /// What was wrong with it.
+        source: Box<ConfigError>,
+    },
 }
 
 /// The whole simulation: integrator, body, actuation, terrain, sensors and the MDP.
@@ -316,13 +324,21 @@ impl SimConfig {
         Ok(c)
     }
 
-    /// Reads, parses and validates a JSON file.
+    /// Reads, parses and validates a JSON file; every error names the file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Self::from_json(&text)
+        Self::from_json(&text).map_err(|e| ConfigError::InFile {
+            path: path.display().to_string(),
+            source: Box::new(e),
+        })
+    }
+
+    /// [`Self::load`] of `path`, or the built-in defaults without one.
+    pub fn load_or_default(path: Option<&Path>) -> Result<Self, ConfigError> {
+        path.map_or_else(|| Ok(Self::default()), Self::load)
     }
 
     /// Rejects non-finite numbers, empty sizes and cells outside the grid.

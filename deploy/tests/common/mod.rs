@@ -6,7 +6,8 @@
 pub mod acl;
 
 use deploy::children::{free_port, ChildProc};
-use keyexprs::{decode, FleetKeys, Mode, Policy, Role, ZenohArgs};
+use keyexprs::latest::newest_policy;
+use keyexprs::{FleetKeys, Policy, Role, ZenohArgs};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -37,12 +38,7 @@ impl Cluster {
     /// A router in the test process on a free port.
     pub async fn new(fleet: &str) -> Cluster {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
-        let args = ZenohArgs {
-            fleet: fleet.into(),
-            listen: vec![endpoint.clone()],
-            mode: Some(Mode::Router),
-            ..ZenohArgs::default()
-        };
+        let args = ZenohArgs::router_on(fleet, &endpoint);
         let session = args.open().await.unwrap();
         Cluster::around(fleet, endpoint, session)
     }
@@ -138,25 +134,12 @@ impl Cluster {
         }
     }
 
-    /// The newest policy answering `policy/latest`.
+    /// The newest policy answering `policy/latest` (within 500 ms).
     pub async fn latest_policy(&self) -> Option<Policy> {
-        let replies = self
-            .session
-            .get(self.keys.policy_latest())
-            .timeout(Duration::from_millis(500))
+        newest_policy(&self.session, &self.keys, Duration::from_millis(500))
             .await
-            .ok()?;
-        let mut best: Option<Policy> = None;
-        while let Ok(r) = replies.recv_async().await {
-            if let Ok(s) = r.result() {
-                if let Ok(p) = decode::<Policy>(&s.payload().to_bytes()) {
-                    if best.as_ref().is_none_or(|b| p.version > b.version) {
-                        best = Some(p);
-                    }
-                }
-            }
-        }
-        best
+            .ok()
+            .flatten()
     }
 
     /// Polls the latest policy until `ok` holds, for at most `limit`.

@@ -101,15 +101,10 @@ async fn main() -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir)?;
     // This process is the router (the lab's, on loopback): every node is its client, so it
     // sees every batch and policy on the wire.
-    let session = ZenohArgs {
-        fleet: fleet.into(),
-        listen: vec![endpoint.clone()],
-        mode: Some(Mode::Router),
-        ..ZenohArgs::default()
-    }
-    .open()
-    .await
-    .map_err(anyhow::Error::from_boxed)?;
+    let session = ZenohArgs::router_on(fleet, &endpoint)
+        .open()
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     let _learner = Kid(Command::new(sibling("learner")?)
         .args(["--fleet", fleet, "--env", "snake", "--connect", &endpoint])
         .args(["--mode", "client"])

@@ -145,10 +145,7 @@ fn main() -> anyhow::Result<()> {
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .init();
     let args = Args::parse();
-    let cfg = match &args.config {
-        Some(p) => SimConfig::load(p)?,
-        None => SimConfig::default(),
-    };
+    let cfg = SimConfig::load_or_default(args.config.as_deref())?;
     let s = args.scale;
     println!(
         "snake: {} segments, dt = {:.5} s, {} solver iterations",

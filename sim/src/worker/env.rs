@@ -10,11 +10,8 @@
 
 use crate::{SimConfig, SnakeMdp};
 use agents::grid::{GridConfig, GridWorld};
-use agents::{ActionId, EnvSpec, Environment, StateId, Step, Transition};
-use anyhow::Context;
+use agents::{EnvSpec, Environment};
 use clap::{Args, ValueEnum};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 
 /// The environment kinds.
@@ -83,10 +80,7 @@ impl EnvArgs {
     }
 
     fn sim_config(&self) -> anyhow::Result<SimConfig> {
-        match &self.sim_config {
-            None => Ok(SimConfig::default()),
-            Some(p) => SimConfig::load(p).with_context(|| format!("sim config {}", p.display())),
-        }
+        Ok(SimConfig::load_or_default(self.sim_config.as_deref())?)
     }
 
     /// The fleet's environment spec.
@@ -108,64 +102,11 @@ impl EnvArgs {
     /// Environment instance `index` with noise seed `seed`.
     pub fn instance(&self, seed: u64) -> anyhow::Result<Box<dyn Environment + Send>> {
         Ok(match self.env {
-            EnvKind::Grid => Box::new(NoisyGrid::new(GridWorld::new(self.grid_config())?, seed)),
+            // Each instance its own noise: instances of one layout would otherwise draw identical
+            // outcome streams.
+            EnvKind::Grid => Box::new(GridWorld::new(self.grid_config())?.with_noise_seed(seed)),
             EnvKind::Snake => Box::new(SnakeMdp::new(self.sim_config()?, seed)?),
         })
-    }
-}
-
-/// The fleet's grid with this instance's own noise: `GridWorld` seeds its noise with its
-/// layout seed, so instances of one layout would draw identical outcome streams. This
-/// samples each step's outcome from the world's true law `P(o | s, a)` with its own stream.
-struct NoisyGrid {
-    world: GridWorld,
-    state: StateId,
-    rng: ChaCha8Rng,
-}
-
-impl NoisyGrid {
-    fn new(world: GridWorld, seed: u64) -> Self {
-        let state = world.spec().task.start;
-        NoisyGrid {
-            world,
-            state,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-        }
-    }
-}
-
-impl Environment for NoisyGrid {
-    fn spec(&self) -> &EnvSpec {
-        self.world.spec()
-    }
-
-    fn state(&self) -> StateId {
-        self.state
-    }
-
-    fn step(&mut self, action: ActionId) -> Step {
-        let spec = self.world.spec();
-        let sizes = spec.ram.spec();
-        let (s, a) = (self.state as usize, action as usize % sizes.n_actions);
-        let law = &self.world.true_probs()[sizes.sao(s, a, 0)..sizes.sao(s, a + 1, 0)];
-        let outcome = agents::sampling::categorical(law, self.rng.random());
-        let next = spec.ram.eta_unchecked(s, outcome);
-        let done = spec.task.terminal[next];
-        self.state = if done {
-            spec.task.start
-        } else {
-            next as StateId
-        };
-        Step {
-            transition: Transition {
-                state: s as StateId,
-                action: a as ActionId,
-                outcome: outcome as u16,
-                reward: spec.task.reward(next) as f32,
-            },
-            next: self.state,
-            done,
-        }
     }
 }
 
@@ -198,13 +139,13 @@ mod tests {
     fn grid_outcomes_follow_the_true_law() {
         let args = EnvArgs::default();
         let world = GridWorld::new(args.grid_config()).unwrap();
-        let mut e = NoisyGrid::new(world.clone(), 5);
+        let mut e = world.clone().with_noise_seed(5);
         let s = e.state() as usize;
         let mut hits = [0usize; 5];
         for _ in 0..20_000 {
             let step = e.step(0);
             hits[step.transition.outcome as usize] += 1;
-            e.state = s as StateId;
+            e.reset();
         }
         let law = &world.true_probs()[s * 20..s * 20 + 5];
         for o in 0..5 {

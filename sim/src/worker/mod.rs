@@ -25,6 +25,7 @@ pub use outbox::Outbox;
 use agents::{ActionId, Environment};
 use anyhow::Context;
 use clap::Args;
+use keyexprs::latest;
 use keyexprs::presence::LearnerPresence;
 use keyexprs::{
     decode, encode, Ack, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch,
@@ -254,21 +255,10 @@ pub async fn wait_for_stop(duration: Option<f64>) {
 
 /// Asks `policy/latest` once (bounded by 1 s) so a late joiner starts on the current policy.
 async fn fetch_latest_policy(session: &Session, keys: &FleetKeys, slot: &PolicySlot) {
-    let replies = match session
-        .get(keys.policy_latest())
-        .timeout(Duration::from_secs(1))
-        .await
+    let offer = |bytes: &[u8]| slot.offer(bytes);
+    if let Err(e) = latest::fetch_latest_policy(session, keys, Duration::from_secs(1), offer).await
     {
-        Ok(r) => r,
-        Err(e) => {
-            tracing::warn!("policy/latest query failed: {e}");
-            return;
-        }
-    };
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            slot.offer(&sample.payload().to_bytes());
-        }
+        tracing::warn!("policy/latest query failed: {e}");
     }
 }
 
@@ -360,14 +350,7 @@ impl Actor {
                 self.flush(&send)?;
             }
             self.take_acks();
-            let seen = self.learners.appearances();
-            let after = if seen != learner_seen {
-                learner_seen = seen;
-                Duration::ZERO
-            } else {
-                resend_after
-            };
-            if self.learners.any_alive() {
+            if let Some(after) = self.learners.resend_delay(&mut learner_seen, resend_after) {
                 for p in self.outbox.due(Instant::now(), after) {
                     self.batches_resent += 1;
                     send(p);
