@@ -21,7 +21,7 @@ use anyhow::Context;
 use clap::Args;
 use keyexprs::{
     encode, to_json, Ack, FleetKeys, LearnerStats, Policy, RejectCounts, Role, WireMessage,
-    WorkerLag, ZenohArgs, POLICY_JSON_ENCODING, STATS_ENCODING,
+    WorkerLag, ZenohArgs, POLICY_JSON_ENCODING,
 };
 use serde::Serialize;
 use sim::worker::{wait_for_stop, EnvArgs};
@@ -558,20 +558,9 @@ impl IngestLoop {
         if let Some(Err(e)) = self.curve.as_ref().map(|c| c.record(&stats)) {
             tracing::warn!("writing the learning curve failed: {e:#}");
         }
-        let sent = self
-            .keys
-            .stats(Role::Learner, &self.args.id)
-            .map_err(anyhow::Error::from)
-            .and_then(|key| Ok((key, to_json(&stats)?)))
-            .and_then(|(key, json)| {
-                self.session
-                    .put(key, json)
-                    .encoding(STATS_ENCODING)
-                    .wait()
-                    .map_err(anyhow::Error::from_boxed)
-            });
-        if let Err(e) = sent {
-            tracing::warn!("publishing stats failed: {e:#}");
+        match self.keys.stats(Role::Learner, &self.args.id) {
+            Ok(key) => keyexprs::stats::publish_stats(&self.session, &key, &stats),
+            Err(e) => tracing::warn!("publishing stats failed: {e}"),
         }
     }
 

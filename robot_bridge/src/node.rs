@@ -24,8 +24,8 @@ use keyexprs::latest;
 use keyexprs::presence::LearnerPresence;
 use keyexprs::robot::{BridgeStats, EStop, JournalStats, PoseMsg};
 use keyexprs::{
-    decode, encode, from_json, to_json, Ack, FleetKeys, PackedTransitions, Policy, Role, Source,
-    TransitionBatch, WireMessage, WorkerStats, ZenohArgs, SCHEMA_VERSION, STATS_ENCODING,
+    decode, encode, from_json, Ack, FleetKeys, PackedTransitions, Policy, Role, Source,
+    TransitionBatch, WireMessage, WorkerStats, ZenohArgs, SCHEMA_VERSION,
 };
 use serde::Serialize;
 use sim::mdp::{snake_spec, SnakeGrid};
@@ -643,17 +643,6 @@ impl Courier {
     }
 
     fn publish_stats(&self) {
-        let json = match to_json(&self.stats()) {
-            Ok(j) => j,
-            Err(e) => return tracing::warn!("stats not encodable: {e}"),
-        };
-        if let Err(e) = self
-            .session
-            .put(&self.stats_key, json)
-            .encoding(STATS_ENCODING)
-            .wait()
-        {
-            tracing::warn!("publishing stats failed: {e}");
-        }
+        keyexprs::stats::publish_stats(&self.session, &self.stats_key, &self.stats());
     }
 }

@@ -29,7 +29,7 @@ use keyexprs::latest;
 use keyexprs::presence::LearnerPresence;
 use keyexprs::{
     decode, encode, Ack, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch,
-    WireMessage, WorkerStats, ZenohArgs, SCHEMA_VERSION, STATS_ENCODING,
+    WireMessage, WorkerStats, ZenohArgs, SCHEMA_VERSION,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -495,17 +495,6 @@ impl Actor {
     }
 
     fn publish_stats(&self) {
-        let json = match keyexprs::to_json(&self.stats()) {
-            Ok(j) => j,
-            Err(e) => return tracing::warn!("stats not encodable: {e}"),
-        };
-        if let Err(e) = self
-            .session
-            .put(&self.stats_key, json)
-            .encoding(STATS_ENCODING)
-            .wait()
-        {
-            tracing::warn!("publishing stats failed: {e}");
-        }
+        keyexprs::stats::publish_stats(&self.session, &self.stats_key, &self.stats());
     }
 }
