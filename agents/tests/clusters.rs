@@ -5,15 +5,17 @@ mod common;
 
 use common::short_run;
 
-use agents::any_learner::{AnyLearner, Clusters, LearnerKind, LearnerParams};
-use agents::crp::{CrpClustering, CrpConfig, UNASSIGNED};
-use agents::grid::{GridConfig, GridWorld};
-use agents::metrics::adjusted_rand_index;
-use agents::planner::ValueIteration;
-use agents::sampling::categorical;
-use agents::sc_rmax_auto::{ScRmaxAuto, ScRmaxAutoConfig};
-use agents::synthetic::PlantedModel;
-use agents::{CountTable, Environment, Learner, RamSpec, Transition};
+use agents::learners::{AnyLearner, Clusters, LearnerKind, LearnerParams};
+use agents::clustering::{CrpClustering, CrpConfig, UNASSIGNED};
+use agents::envs::{GridConfig, GridWorld};
+use agents::experiment::adjusted_rand_index;
+use agents::planning::ValueIteration;
+use agents::envs::categorical;
+use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
+use agents::envs::PlantedModel;
+use agents::envs::Environment;
+use agents::learners::Learner;
+use agents::model::{CountTable, RamSpec, Transition};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -38,7 +40,7 @@ fn add_samples(counts: &mut CountTable, s: usize, laws: &[f64], n: usize, rng: &
 /// The laws of grid terrain `k` as `A x H`.
 fn terrain(k: usize) -> Vec<f64> {
     (0..4)
-        .flat_map(|a| agents::grid::TERRAINS[k].outcome_law(a))
+        .flat_map(|a| agents::envs::TERRAINS[k].outcome_law(a))
         .collect()
 }
 

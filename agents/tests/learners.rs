@@ -4,14 +4,16 @@ mod common;
 
 use common::short_run;
 
-use agents::any_learner::{AnyLearner, LearnerKind, LearnerParams};
-use agents::grid::{GridConfig, GridWorld};
-use agents::metrics::adjusted_rand_index;
-use agents::planner::{Backup, ValueIteration};
-use agents::rmax::Rmax;
-use agents::sc_rmax::{ScRmax, ScRmaxConfig};
-use agents::synthetic::PlantedModel;
-use agents::{EnvSpec, Environment, Learner, Ram, RamSpec, Task, Transition};
+use agents::learners::{AnyLearner, LearnerKind, LearnerParams};
+use agents::envs::{GridConfig, GridWorld};
+use agents::experiment::adjusted_rand_index;
+use agents::planning::{Backup, ValueIteration};
+use agents::learners::Rmax;
+use agents::learners::{ScRmax, ScRmaxConfig};
+use agents::envs::PlantedModel;
+use agents::envs::Environment;
+use agents::learners::Learner;
+use agents::model::{EnvSpec, Ram, RamSpec, Task, Transition};
 
 /// A 3-state chain 0 -> 1 -> 2 (terminal goal, reward 1). Action 0 "go": outcome 1 moves on;
 /// action 1 "wait": outcome 0 stays.
@@ -43,7 +45,7 @@ fn value_iteration_matches_the_hand_solved_chain() {
     let probs: Vec<f64> = (0..3).flat_map(|_| row).collect();
     let mut v = vec![0.0; 3];
     let mut pi = vec![1; 3];
-    let stats = backup.plan(
+    let stats = backup.solve(
         &ValueIteration {
             tolerance: 1e-12,
             max_sweeps: 10_000,
@@ -70,7 +72,7 @@ fn unknown_pairs_get_the_rmax_value() {
     let known = vec![0.0; 6];
     let mut v = vec![0.0; 3];
     let mut pi = vec![0; 3];
-    backup.plan(
+    backup.solve(
         &ValueIteration::default(),
         &probs,
         Some(&known),
@@ -152,14 +154,14 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
         }
         assert!(l.observe(&good, f64::NAN).is_err());
         assert!(l.observe(&good, -1.0).is_err());
-        let wrong = agents::CountTable::new(RamSpec {
+        let wrong = agents::model::CountTable::new(RamSpec {
             n_states: 10,
             n_actions: 4,
             n_outcomes: 5,
         });
         assert!(matches!(
             l.observe_counts(&wrong, 1.0),
-            Err(agents::RamError::ShapeMismatch { .. })
+            Err(agents::model::RamError::ShapeMismatch { .. })
         ));
         assert!(l.replace_counts(wrong).is_err());
         assert_eq!(l.counts(), &before, "{kind:?} was touched by bad input");

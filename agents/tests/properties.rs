@@ -1,9 +1,10 @@
 //! Property tests over the large input spaces: the RAM tables, the gait, counts, clustering scores.
 
-use agents::gait::{duty_cycle, duty_cycles, GaitParams, MotionPrimitive};
-use agents::grid::{GridConfig, GridWorld};
-use agents::metrics::adjusted_rand_index;
-use agents::{CountTable, Environment, RamSpec, Transition};
+use agents::envs::snake::{GaitParams, MotionPrimitive, duty_cycle, duty_cycles};
+use agents::envs::{GridConfig, GridWorld};
+use agents::experiment::adjusted_rand_index;
+use agents::envs::Environment;
+use agents::model::{CountTable, RamSpec, Transition};
 use proptest::prelude::*;
 
 proptest! {

@@ -75,7 +75,8 @@ use crate::flood::{Hostile, Target};
 use crate::proxy::Proxy;
 use crate::router::open_router;
 use anyhow::Context;
-use keyexprs::{decode, Ack, FleetKeys, Policy, Source, TransitionBatch, ZenohArgs};
+use keyexprs::{Ack, FleetKeys, Policy, Source, TransitionBatch, decode};
+use keyexprs::runtime::ZenohArgs;
 use learner::{Checkpoint, IngestConfig, IngestOutcome, Ingestor};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -83,7 +84,7 @@ use rand_chacha::ChaCha8Rng;
 use robot_bridge::config::JournalConfig;
 use robot_bridge::journal::Journal;
 use serde::Serialize;
-use sim::worker::{EnvArgs, EnvKind};
+use agents::envs::{EnvArgs, EnvKind};
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -131,7 +132,7 @@ pub fn target() -> anyhow::Result<Target> {
     let spec = env().spec()?;
     Ok(Target {
         fleet: FLEET.into(),
-        env_hash: keyexprs::env_hash(&spec),
+        env_hash: spec.fingerprint(),
         spec: *spec.ram.spec(),
     })
 }
@@ -663,7 +664,7 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
 
 fn client_args(endpoint: &str) -> Vec<String> {
     let mut z = ZenohArgs::connecting_to(FLEET, endpoint);
-    z.mode = Some(keyexprs::Mode::Client);
+    z.mode = Some(keyexprs::runtime::Mode::Client);
     z.to_cli()
 }
 
@@ -913,7 +914,7 @@ fn tally(report: &mut FaultReport, fin: &Checkpoint, now: &ObsNow) -> HashMap<St
 fn compare_with_reference(report: &mut FaultReport, fin: &Checkpoint, obs: &Mutex<Observed>) {
     let o = lock(obs);
     let r = o.reference.state();
-    let excess = |a: &agents::CountTable, b: &agents::CountTable| -> f64 {
+    let excess = |a: &agents::model::CountTable, b: &agents::model::CountTable| -> f64 {
         a.as_slice()
             .iter()
             .zip(b.as_slice())

@@ -9,8 +9,8 @@
 //! batch of an unknown run at any sequence number, so such a batch with valid transitions is
 //! folded; keeping unknown senders out is the access-control list's job (deploy/acl).
 
-use agents::{RamSpec, Transition};
-use keyexprs::{encode, PackedTransitions, Source, TransitionBatch, SCHEMA_VERSION};
+use agents::model::{RamSpec, Transition};
+use keyexprs::{PackedTransitions, SCHEMA_VERSION, Source, TransitionBatch, encode};
 use rand::{Rng, RngCore};
 use std::borrow::Cow;
 

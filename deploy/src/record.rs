@@ -10,7 +10,8 @@
 use crate::snakelog::{Entry, EntryKind, LogHeader, LogWriter};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use keyexprs::{FleetKeys, Role, ZenohArgs};
+use keyexprs::{FleetKeys, Role};
+use keyexprs::runtime::ZenohArgs;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -98,7 +99,7 @@ pub async fn run(args: &RecordArgs) -> anyhow::Result<RecordSummary> {
         let stop = stop.clone();
         tokio::task::spawn_blocking(move || write_loop(writer, rx, &stop))
     };
-    sim::worker::wait_for_stop(args.duration).await;
+    keyexprs::runtime::wait_for_stop(args.duration).await;
     token.undeclare().await.map_err(anyhow::Error::from_boxed)?;
     for s in subscribers {
         s.undeclare().await.map_err(anyhow::Error::from_boxed)?;

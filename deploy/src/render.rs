@@ -15,12 +15,14 @@
 
 use anyhow::bail;
 use clap::Args;
-use keyexprs::latest::newest_policy;
-use keyexprs::{decode, FleetKeys, Policy, ZenohArgs};
+use keyexprs::runtime::newest_policy;
+use keyexprs::{FleetKeys, Policy, decode};
+use keyexprs::runtime::ZenohArgs;
 use serde::Serialize;
-use sim::mdp::{snake_spec, SnakeGrid};
-use sim::render::{agreement, cell_majority, cells_csv, scene_svg, write_atomically, Scene};
-use sim::{SimConfig, Terrain};
+use agents::envs::snake::SnakeGrid;
+use sim::render::{Scene, agreement, cell_majority, cells_csv, scene_svg, write_atomically};
+use sim::config::SimConfig;
+use sim::terrain::Terrain;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::sync::mpsc;
@@ -106,13 +108,13 @@ impl SnakeTruth {
     fn load(path: Option<&Path>) -> anyhow::Result<Self> {
         let cfg = SimConfig::load_or_default(path)?;
         let terrain = Terrain::from_config(&cfg.terrain)?;
-        let spec = snake_spec(&cfg);
+        let spec = cfg.task().spec();
         Ok(SnakeTruth {
             grid: SnakeGrid {
                 nx: terrain.nx(),
                 ny: terrain.ny(),
             },
-            env_hash: keyexprs::env_hash(&spec),
+            env_hash: spec.fingerprint(),
             cfg,
             terrain,
         })
@@ -223,7 +225,7 @@ pub async fn run(args: &RenderArgs) -> anyhow::Result<Rendered> {
     let mut last = truth.draw(&first, &args.out)?;
     report(&last, args.json)?;
     if args.watch {
-        let stop = sim::worker::wait_for_stop(None);
+        let stop = keyexprs::runtime::wait_for_stop(None);
         tokio::pin!(stop);
         loop {
             let bytes = tokio::select! {

@@ -12,13 +12,12 @@
 
 use crate::snakelog::{EntryKind, LogReader};
 use anyhow::Context;
-use keyexprs::{
-    decode, Ack, FleetKeys, Policy, RejectCounts, Role, TransitionBatch, WireMessage, ZenohArgs,
-};
+use keyexprs::{Ack, FleetKeys, Policy, RejectCounts, Role, TransitionBatch, WireMessage, decode};
+use keyexprs::runtime::ZenohArgs;
 use learner::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
 use learner::{IngestConfig, Ingestor};
 use serde::Serialize;
-use sim::worker::EnvArgs;
+use agents::envs::EnvArgs;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -98,7 +97,7 @@ pub async fn run(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
 pub fn direct(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     let mut log = LogReader::open(&args.log)?;
     let spec = args.env.spec()?;
-    let env_hash = keyexprs::env_hash(&spec);
+    let env_hash = spec.fingerprint();
     let mut ing = Ingestor::new(IngestConfig {
         fleet: log.header.fleet.clone(),
         env_hash,

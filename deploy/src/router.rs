@@ -1,6 +1,6 @@
 //! `snakectl router`: a Zenoh router that peers and clients on other machines connect to.
 
-use keyexprs::{Mode, ZenohArgs};
+use keyexprs::runtime::{Mode, ZenohArgs};
 
 /// The router's default endpoint when `--listen` is not given.
 pub const DEFAULT_ROUTER_ENDPOINT: &str = "tcp/127.0.0.1:7447";
@@ -32,6 +32,6 @@ pub async fn run(args: &ZenohArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| "?".into());
     let session = open_router(args).await?;
     println!("zenoh router {} listening on {endpoints}", session.zid());
-    sim::worker::wait_for_stop(None).await;
+    keyexprs::runtime::wait_for_stop(None).await;
     session.close().await.map_err(anyhow::Error::from_boxed)
 }

@@ -1,6 +1,7 @@
 //! `snakectl status`: the live nodes of a fleet, from their liveliness tokens.
 
-use keyexprs::{FleetKeys, Role, ZenohArgs};
+use keyexprs::{FleetKeys, Role};
+use keyexprs::runtime::ZenohArgs;
 use std::time::Duration;
 
 /// Queries `alive/**` and returns the live `(role, id)` pairs, sorted.

@@ -8,8 +8,9 @@
 //! inputs a robot bridge ignored), errors (a robot's control-loop overruns; the learner and
 //! sim workers count their failures as rejects and drops) and the robot's safety state.
 
-use keyexprs::robot::BridgeStats;
-use keyexprs::{from_json, FleetKeys, LearnerStats, Role, WorkerStats, ZenohArgs};
+use keyexprs::BridgeStats;
+use keyexprs::{FleetKeys, LearnerStats, Role, WorkerStats, from_json};
+use keyexprs::runtime::ZenohArgs;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
@@ -277,7 +278,7 @@ pub async fn run(args: &TopArgs) -> anyhow::Result<()> {
             print!("{}", render(keys.fleet(), &rows()));
         }
     } else {
-        let stop = sim::worker::wait_for_stop(None);
+        let stop = keyexprs::runtime::wait_for_stop(None);
         tokio::pin!(stop);
         let mut tick = tokio::time::interval(Duration::from_millis(args.interval_ms.max(100)));
         loop {

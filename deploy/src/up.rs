@@ -10,9 +10,10 @@
 use crate::children::{free_port, ChildProc};
 use crate::router::open_router;
 use indicatif::{ProgressBar, ProgressStyle};
-use keyexprs::{from_json, FleetKeys, LearnerStats, Role, WorkerStats, ZenohArgs};
+use keyexprs::{FleetKeys, LearnerStats, Role, WorkerStats, from_json};
+use keyexprs::runtime::ZenohArgs;
 use serde::Serialize;
-use sim::worker::EnvArgs;
+use agents::envs::EnvArgs;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -41,7 +42,7 @@ pub struct UpArgs {
     pub agent: String,
     /// SC-Rmax's number of terrain types: `auto` learns it, a number fixes it.
     #[arg(long, default_value = "auto")]
-    pub clusters: agents::Clusters,
+    pub clusters: agents::learners::Clusters,
     /// Stop after this many seconds [default: until Ctrl-C].
     #[arg(long)]
     pub duration: Option<f64>,
@@ -150,7 +151,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
     // Clients: the router forwards everything between them (peers would try to reach each
     // other directly, and these listen nowhere).
     let mut child_zenoh = ZenohArgs::connecting_to(&args.zenoh.fleet, &endpoint);
-    child_zenoh.mode = Some(keyexprs::Mode::Client);
+    child_zenoh.mode = Some(keyexprs::runtime::Mode::Client);
     let mut common = child_zenoh.to_cli();
     common.extend(args.env.to_cli());
     let mut learner_args = vec!["learner".to_owned()];
@@ -184,7 +185,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
 
     let bar = ProgressBar::new_spinner();
     bar.set_style(ProgressStyle::with_template("{spinner} {msg}")?);
-    let stop = sim::worker::wait_for_stop(args.duration);
+    let stop = keyexprs::runtime::wait_for_stop(args.duration);
     tokio::pin!(stop);
     let mut tick = tokio::time::interval(Duration::from_millis(250));
     loop {

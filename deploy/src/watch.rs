@@ -1,7 +1,8 @@
 //! `snakectl watch policy`: prints each policy version as it arrives (the latest one first,
 //! from `policy/latest`, then every publication on `policy`).
 
-use keyexprs::{decode, FleetKeys, Policy, ZenohArgs};
+use keyexprs::{FleetKeys, Policy, decode};
+use keyexprs::runtime::ZenohArgs;
 use std::time::Duration;
 use tokio::sync::mpsc;
 
@@ -55,7 +56,7 @@ pub async fn run(args: &ZenohArgs, count: Option<u64>, json: bool) -> anyhow::Re
             }
         }
     });
-    let stop = sim::worker::wait_for_stop(None);
+    let stop = keyexprs::runtime::wait_for_stop(None);
     tokio::pin!(stop);
     let (mut printed, mut newest) = (0u64, 0u64);
     while count.is_none_or(|c| printed < c) {

@@ -12,7 +12,8 @@ use common::acl::{
 };
 use common::Cluster;
 use deploy::children::free_port;
-use keyexprs::{robot::EStop, FleetKeys, Mode, Source, ZenohArgs, SCHEMA_VERSION};
+use keyexprs::{EStop, FleetKeys, SCHEMA_VERSION, Source};
+use keyexprs::runtime::{Mode, ZenohArgs};
 use std::time::Duration;
 
 const FLEET: &str = "acl";

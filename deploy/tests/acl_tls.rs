@@ -14,7 +14,8 @@ use common::acl::{
 };
 use common::Cluster;
 use deploy::children::free_port;
-use keyexprs::{decode, FleetKeys, Policy, Source, ZenohArgs};
+use keyexprs::{FleetKeys, Policy, Source, decode};
+use keyexprs::runtime::ZenohArgs;
 use rcgen::{
     BasicConstraints, CertificateParams, CertifiedIssuer, DistinguishedName, DnType,
     ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose,

@@ -2,14 +2,14 @@
 //! processes on 127.0.0.1, a router session in the test, bounded waits, children killed on
 //! drop (also when an assertion fails).
 
-use agents::grid::{GridConfig, GridWorld};
-use agents::planner::{Backup, ValueIteration};
-use agents::Environment;
+use agents::envs::{GridConfig, GridWorld};
+use agents::planning::{Backup, ValueIteration};
+use agents::envs::Environment;
 mod common;
 
 use common::Cluster;
 use deploy::children::{free_port, ChildProc};
-use keyexprs::{decode, Ack, LearnerStats, Policy, Role};
+use keyexprs::{Ack, LearnerStats, Policy, Role, decode};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};

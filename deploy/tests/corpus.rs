@@ -3,9 +3,9 @@
 //! of it and of valid batches go through the learner's ingest path. Nothing panics; every
 //! hostile payload is refused with the right kind and leaves the counts untouched.
 
-use agents::Transition;
+use agents::model::Transition;
 use deploy::flood::Hostile;
-use keyexprs::{encode, PackedTransitions, Source, TransitionBatch, SCHEMA_VERSION};
+use keyexprs::{PackedTransitions, SCHEMA_VERSION, Source, TransitionBatch, encode};
 use learner::{IngestConfig, Ingestor, Reject};
 use proptest::prelude::*;
 use std::borrow::Cow;

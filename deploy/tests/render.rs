@@ -8,9 +8,10 @@ use common::Cluster;
 use deploy::children::ChildProc;
 use deploy::render::learned_cells;
 use keyexprs::{Policy, Role};
-use sim::mdp::SnakeGrid;
+use agents::envs::snake::SnakeGrid;
 use sim::render::{agreement, parse_cells_csv};
-use sim::{SimConfig, Terrain};
+use sim::config::SimConfig;
+use sim::terrain::Terrain;
 use std::time::{Duration, Instant};
 
 /// Waits (bounded) for `child` to fail and returns its stderr.

@@ -5,7 +5,7 @@
 mod common;
 
 use common::Cluster;
-use keyexprs::robot::{BridgeStats, JitterStats, JournalStats, SafetyState};
+use keyexprs::{BridgeStats, JitterStats, JournalStats, SafetyState};
 use keyexprs::{Role, Source, WorkerStats};
 use std::time::Duration;
 

@@ -6,7 +6,7 @@
 //! folds the records straight into its counts.
 
 use crate::keys::Source;
-use agents::{RamSpec, Transition};
+use agents::model::{RamSpec, Transition};
 use serde::de::{self, Deserializer, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
 use std::borrow::Cow;
@@ -23,7 +23,8 @@ pub struct TransitionBatch<'a> {
     /// The fleet the sender belongs to.
     #[serde(borrow)]
     pub fleet: Cow<'a, str>,
-    /// The environment-spec hash ([`crate::env_hash`]) the transitions were drawn from.
+    /// The environment-spec hash (`agents::model::EnvSpec::fingerprint`) the transitions were
+    /// drawn from.
     pub env_hash: u64,
     /// Sim or real.
     pub source: Source,
@@ -42,6 +43,48 @@ pub struct TransitionBatch<'a> {
     /// The transitions, packed.
     #[serde(borrow)]
     pub transitions: PackedTransitions<'a>,
+}
+
+/// What every batch of one sender's run carries unchanged: its fleet, environment-spec hash,
+/// source, worker id and run id. [`BatchStamp::batch`] adds the numbering of one batch, so no
+/// sender builds a [`TransitionBatch`] by hand.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BatchStamp {
+    /// The sender's fleet.
+    pub fleet: String,
+    /// The environment-spec hash of its transitions.
+    pub env_hash: u64,
+    /// Sim or real.
+    pub source: Source,
+    /// The sender's worker id (the last segment of its key).
+    pub worker_id: String,
+    /// The sender's run id ([`crate::new_run_id`]).
+    pub run_id: u64,
+}
+
+impl BatchStamp {
+    /// Batch `seq` of this run, of the current schema, holding `transitions` chosen by
+    /// `policy_version`, with everything below `low_water` no longer held by the sender.
+    pub fn batch<'a>(
+        &'a self,
+        seq: u64,
+        low_water: u64,
+        policy_version: u64,
+        transitions: PackedTransitions<'a>,
+    ) -> TransitionBatch<'a> {
+        TransitionBatch {
+            schema_version: crate::SCHEMA_VERSION,
+            fleet: Cow::Borrowed(&self.fleet),
+            env_hash: self.env_hash,
+            source: self.source,
+            worker_id: Cow::Borrowed(&self.worker_id),
+            run_id: self.run_id,
+            seq,
+            low_water,
+            policy_version,
+            transitions,
+        }
+    }
 }
 
 /// Transitions packed [`TRANSITION_BYTES`] bytes each; borrowed when decoded.

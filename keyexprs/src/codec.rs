@@ -96,7 +96,7 @@ pub fn from_json<'a, T: Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, CodecErro
 mod tests {
     use super::*;
     use crate::{PackedTransitions, RunAck, Source};
-    use agents::Transition;
+    use agents::model::Transition;
     use proptest::prelude::*;
     use std::borrow::Cow;
 

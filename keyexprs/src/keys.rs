@@ -7,6 +7,8 @@
 //! snake/<fleet>/v1/stats/<role>/<id>                    stats (JSON)
 //! snake/<fleet>/v1/alive/<role>/<id>                    liveliness tokens
 //! snake/<fleet>/v1/ack/<worker_id>                      Ack (postcard)
+//! snake/<fleet>/v1/cmd/estop                            EStop (JSON): engage or release
+//! snake/<fleet>/v1/pose/<robot>                         PoseMsg (JSON), from localisation
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -206,6 +208,23 @@ impl FleetKeys {
         let id = parts.next()?;
         let role = Role::parse(parts.next()?)?;
         Some((role, id))
+    }
+}
+
+/// The robot's keys.
+impl FleetKeys {
+    /// `snake/<fleet>/v1/cmd/estop`.
+    pub fn estop(&self) -> String {
+        format!("{ROOT}/{}/{KEY_VERSION}/cmd/estop", self.fleet())
+    }
+
+    /// `snake/<fleet>/v1/pose/<robot>`.
+    pub fn pose(&self, robot: &str) -> Result<String, BadName> {
+        check_segment("robot id", robot)?;
+        Ok(format!(
+            "{ROOT}/{}/{KEY_VERSION}/pose/{robot}",
+            self.fleet()
+        ))
     }
 }
 

@@ -56,3 +56,118 @@ impl Policy {
             && self.knownness.iter().all(|k| k.is_finite())
     }
 }
+
+/// What a policy must match before a node acts on it: the node's fleet, its environment-spec
+/// hash and the sizes of its model. The sim worker and the robot bridge both admit policies
+/// through this, whether they arrive by publication or by the `policy/latest` query.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PolicyGate {
+    /// The node's fleet.
+    pub fleet: String,
+    /// The node's environment-spec hash.
+    pub env_hash: u64,
+    /// States of the node's model.
+    pub n_states: usize,
+    /// Actions of the node's model.
+    pub n_actions: usize,
+}
+
+/// Why a policy was not admitted.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyRejection {
+    /// The payload is not a policy of this schema.
+    #[error("undecodable policy: {0}")]
+    Undecodable(#[from] crate::CodecError),
+    /// A policy of another fleet, environment or size, or with out-of-range actions or
+    /// non-finite values.
+    #[error("policy v{version} (fleet {fleet:?}, env hash {env_hash:#x}) does not fit this node")]
+    Mismatch {
+        /// Its version.
+        version: u64,
+        /// Its fleet, as sent.
+        fleet: String,
+        /// Its environment-spec hash.
+        env_hash: u64,
+    },
+}
+
+impl PolicyGate {
+    /// Decodes `payload` and admits it when its fleet, env hash and sizes match, every vector
+    /// is consistent and finite, and every action is in range.
+    pub fn admit(&self, payload: &[u8]) -> Result<Policy, PolicyRejection> {
+        let p: Policy = crate::decode(payload)?;
+        if p.fleet == self.fleet
+            && p.env_hash == self.env_hash
+            && p.is_consistent(self.n_states)
+            && p.actions.iter().all(|&a| (a as usize) < self.n_actions)
+        {
+            Ok(p)
+        } else {
+            Err(PolicyRejection::Mismatch {
+                version: p.version,
+                fleet: p.fleet,
+                env_hash: p.env_hash,
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn policy(n: usize, action: u16) -> Policy {
+        Policy {
+            schema_version: crate::SCHEMA_VERSION,
+            fleet: "f".into(),
+            env_hash: 7,
+            version: 3,
+            agent: "sc_rmax".into(),
+            actions: vec![action; n],
+            values: vec![0.0; n],
+            knownness: vec![0.5; n],
+            types: vec![0; n],
+            n_types: 1,
+            sim_transitions: 0,
+            real_transitions: 0,
+        }
+    }
+
+    #[test]
+    fn the_gate_admits_only_what_fits() {
+        let gate = PolicyGate {
+            fleet: "f".into(),
+            env_hash: 7,
+            n_states: 4,
+            n_actions: 2,
+        };
+        let ok = crate::encode(&policy(4, 1)).unwrap();
+        assert_eq!(gate.admit(&ok).unwrap().version, 3);
+        for bad in [
+            policy(5, 1),
+            policy(4, 2),
+            Policy {
+                env_hash: 8,
+                ..policy(4, 0)
+            },
+            Policy {
+                fleet: "g".into(),
+                ..policy(4, 0)
+            },
+            Policy {
+                values: vec![f64::NAN; 4],
+                ..policy(4, 0)
+            },
+        ] {
+            let bytes = crate::encode(&bad).unwrap();
+            assert!(matches!(
+                gate.admit(&bytes),
+                Err(PolicyRejection::Mismatch { .. })
+            ));
+        }
+        assert!(matches!(
+            gate.admit(b"junk"),
+            Err(PolicyRejection::Undecodable(_))
+        ));
+    }
+}

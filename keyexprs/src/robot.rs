@@ -10,7 +10,6 @@
 //! Both inputs are JSON so that a motion-capture relay or an operator's script in any
 //! language can send them (`{"schema_version":1,"engage":true,"reason":"operator"}`).
 
-use crate::keys::{check_segment, BadName, FleetKeys, KEY_VERSION, ROOT};
 use crate::stats::WorkerStats;
 use serde::{Deserialize, Serialize};
 
@@ -18,22 +17,6 @@ use serde::{Deserialize, Serialize};
 pub const ESTOP_ENCODING: &str = "application/json;snake-rl/EStop/v1";
 /// Encoding string of [`PoseMsg`] payloads.
 pub const POSE_ENCODING: &str = "application/json;snake-rl/Pose/v1";
-
-impl FleetKeys {
-    /// `snake/<fleet>/v1/cmd/estop`.
-    pub fn estop(&self) -> String {
-        format!("{ROOT}/{}/{KEY_VERSION}/cmd/estop", self.fleet())
-    }
-
-    /// `snake/<fleet>/v1/pose/<robot>`.
-    pub fn pose(&self, robot: &str) -> Result<String, BadName> {
-        check_segment("robot id", robot)?;
-        Ok(format!(
-            "{ROOT}/{}/{KEY_VERSION}/pose/{robot}",
-            self.fleet()
-        ))
-    }
-}
 
 /// An e-stop command for every robot of the fleet.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -164,6 +147,7 @@ pub struct BridgeStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::FleetKeys;
 
     #[test]
     fn robot_keys_follow_the_contract() {

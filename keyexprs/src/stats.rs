@@ -1,8 +1,6 @@
 //! The periodic stats every node publishes as JSON on `stats/<role>/<id>`.
 
-use crate::codec::{to_json, STATS_ENCODING};
 use serde::{Deserialize, Serialize};
-use zenoh::{Session, Wait};
 
 /// Why the learner refused batches, one counter per kind.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -103,16 +101,4 @@ pub struct WorkerStats {
     pub mean_return: f64,
     /// Whether a learner's liveliness token is visible.
     pub learner_alive: bool,
-}
-
-/// Publishes `stats` as JSON ([`STATS_ENCODING`]) on `key` (a [`crate::FleetKeys::stats`]
-/// key). Stats are advisory, so a failure is logged and never stops the node.
-pub fn publish_stats<T: Serialize>(session: &Session, key: &str, stats: &T) {
-    let json = match to_json(stats) {
-        Ok(j) => j,
-        Err(e) => return tracing::warn!("stats not encodable: {e}"),
-    };
-    if let Err(e) = session.put(key, json).encoding(STATS_ENCODING).wait() {
-        tracing::warn!("publishing stats failed: {e}");
-    }
 }

@@ -3,7 +3,7 @@
 //! atomically: a temp file beside the target, fsync, rename, fsync of the directory.
 
 use crate::ingest::IngestState;
-use agents::AnyLearner;
+use agents::learners::AnyLearner;
 use atomic_write_file::AtomicWriteFile;
 use serde::{Deserialize, Serialize};
 use std::fs;
@@ -63,7 +63,7 @@ impl Checkpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::RamSpec;
+    use agents::model::RamSpec;
 
     #[test]
     fn save_then_load_round_trips_and_leaves_no_temp() {

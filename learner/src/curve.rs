@@ -10,8 +10,8 @@
 //! [`PLOT_EVERY`] and at shutdown.
 
 use atomic_write_file::AtomicWriteFile;
-use keyexprs::robot::BridgeStats;
-use keyexprs::{from_json, FleetKeys, LearnerStats, Role, WorkerStats};
+use keyexprs::BridgeStats;
+use keyexprs::{FleetKeys, LearnerStats, Role, WorkerStats, from_json};
 use plotters::prelude::*;
 use std::collections::HashMap;
 use std::fs::{self, File};

@@ -6,11 +6,8 @@
 //! then every transition's indices and reward.
 
 use crate::ledger::{Admission, RunLedger};
-use agents::{CountTable, RamError, RamSpec};
-use keyexprs::{
-    decode, Ack, CodecError, RejectCounts, RunAck, Source, TransitionBatch, WorkerLag,
-    SCHEMA_VERSION,
-};
+use agents::model::{CountTable, RamError, RamSpec};
+use keyexprs::{Ack, CodecError, RejectCounts, RunAck, SCHEMA_VERSION, Source, TransitionBatch, WorkerLag, decode};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use thiserror::Error;
@@ -367,8 +364,8 @@ impl Ingestor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::Transition;
-    use keyexprs::{encode, PackedTransitions};
+    use agents::model::Transition;
+    use keyexprs::{PackedTransitions, encode};
     use std::borrow::Cow;
 
     const SPEC: RamSpec = RamSpec {

@@ -15,16 +15,15 @@ use crate::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
 use crate::ingest::{IngestConfig, Ingestor};
 use crate::plan::{PlanRequest, Planner};
 use crate::sim_to_real::SimToReal;
-use agents::planner::ValueIteration;
-use agents::{AnyLearner, LearnerKind, LearnerParams};
+use agents::planning::ValueIteration;
+use agents::learners::{AnyLearner, LearnerKind, LearnerParams};
 use anyhow::Context;
 use clap::Args;
-use keyexprs::{
-    encode, to_json, Ack, FleetKeys, LearnerStats, Policy, RejectCounts, Role, WireMessage,
-    WorkerLag, ZenohArgs, POLICY_JSON_ENCODING,
-};
+use keyexprs::{Ack, FleetKeys, LearnerStats, POLICY_JSON_ENCODING, Policy, RejectCounts, Role, WireMessage, WorkerLag, encode, to_json};
+use keyexprs::runtime::ZenohArgs;
 use serde::Serialize;
-use sim::worker::{wait_for_stop, EnvArgs};
+use agents::envs::EnvArgs;
+use keyexprs::runtime::wait_for_stop;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -60,7 +59,7 @@ pub struct LearnerArgs {
     /// model precision within 1.1x of SC-Rmax told the true K and beats every wrong K on
     /// the policy; a told K that is right reaches the policy up to 1.9x sooner.
     #[arg(long, default_value = "auto")]
-    pub clusters: agents::Clusters,
+    pub clusters: agents::learners::Clusters,
     /// SC-Rmax's initialisation seed.
     #[arg(long, default_value_t = 0)]
     pub agent_seed: u64,
@@ -151,12 +150,12 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let started = Instant::now();
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     keyexprs::check_segment("node id", &args.id)?;
-    agents::counts::check_weight(args.real_weight).context("--real-weight")?;
+    agents::model::check_weight(args.real_weight).context("--real-weight")?;
     if args.sim_prior_strength.is_nan() || args.sim_prior_strength <= 0.0 {
         anyhow::bail!("--sim-prior-strength must be positive (inf for plain pooling)");
     }
     let spec = args.env.spec()?;
-    let env_hash = keyexprs::env_hash(&spec);
+    let env_hash = spec.fingerprint();
     let cfg = IngestConfig {
         fleet: args.zenoh.fleet.clone(),
         env_hash,
@@ -194,7 +193,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
                 cfg.fleet
             );
             let agent = match c.agent {
-                Some(a) if agents::Learner::name(&a) == args.agent.name() => a,
+                Some(a) if agents::learners::Learner::name(&a) == args.agent.name() => a,
                 _ => new_agent(&args, &spec, &params)?,
             };
             tracing::info!(
@@ -303,7 +302,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
 
 fn new_agent(
     args: &LearnerArgs,
-    spec: &agents::EnvSpec,
+    spec: &agents::model::EnvSpec,
     params: &LearnerParams,
 ) -> anyhow::Result<AnyLearner> {
     let types = args.env.true_types()?;
@@ -326,8 +325,8 @@ async fn answer_latest(
         let res = match latest {
             None => q.reply_err("no policy published yet").await,
             Some(l) => {
-                let json = q.parameters().get(keyexprs::keys::FORMAT_PARAM)
-                    == Some(keyexprs::keys::FORMAT_JSON);
+                let json = q.parameters().get(keyexprs::FORMAT_PARAM)
+                    == Some(keyexprs::FORMAT_JSON);
                 if json {
                     q.reply(&key, l.json).encoding(POLICY_JSON_ENCODING).await
                 } else {
@@ -559,7 +558,7 @@ impl IngestLoop {
             tracing::warn!("writing the learning curve failed: {e:#}");
         }
         match self.keys.stats(Role::Learner, &self.args.id) {
-            Ok(key) => keyexprs::stats::publish_stats(&self.session, &key, &stats),
+            Ok(key) => keyexprs::runtime::publish_stats(&self.session, &key, &stats),
             Err(e) => tracing::warn!("publishing stats failed: {e}"),
         }
     }

@@ -2,7 +2,8 @@
 //! its update (EM for SC-Rmax, then value iteration), and turn the result into the next
 //! versioned [`Policy`]. Runs on its own thread so that ingestion never waits on it.
 
-use agents::{AnyLearner, CountTable, Learner};
+use agents::learners::{AnyLearner, Learner};
+use agents::model::CountTable;
 use keyexprs::{Policy, SCHEMA_VERSION};
 
 /// What the ingest side hands over for one planning round.

@@ -1,11 +1,9 @@
 //! The `learner` binary as a real process on 127.0.0.1, fed by a Zenoh session in the test:
 //! bad batches, checkpoint and resume, and a plain-Zenoh JSON client.
 
-use keyexprs::{
-    decode, encode, Ack, FleetKeys, LearnerStats, PackedTransitions, Policy, Role, Source,
-    TransitionBatch, ZenohArgs, SCHEMA_VERSION,
-};
-use sim::worker::EnvArgs;
+use keyexprs::{Ack, FleetKeys, LearnerStats, PackedTransitions, Policy, Role, SCHEMA_VERSION, Source, TransitionBatch, decode, encode};
+use keyexprs::runtime::ZenohArgs;
+use agents::envs::EnvArgs;
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -80,7 +78,7 @@ impl Rig {
             keys: FleetKeys::new(fleet).unwrap(),
             session,
             dir,
-            env_hash: keyexprs::env_hash(&spec),
+            env_hash: spec.fingerprint(),
         }
     }
 

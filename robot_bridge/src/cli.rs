@@ -2,7 +2,7 @@
 //! `snakectl robot-bridge`: a config file with per-flag overrides, run until a stop signal.
 
 use crate::{wait_for_stop, Bridge, BridgeConfig, BridgeSummary};
-use keyexprs::ZenohArgs;
+use keyexprs::runtime::ZenohArgs;
 use std::path::PathBuf;
 use std::time::Duration;
 

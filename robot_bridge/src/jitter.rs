@@ -1,7 +1,7 @@
 //! Control-loop period jitter: `|measured period - nominal period|` over a window of the
 //! most recent ticks, with its median, 99th percentile and maximum.
 
-use keyexprs::robot::JitterStats;
+use keyexprs::JitterStats;
 use std::collections::VecDeque;
 use std::time::Duration;
 

@@ -20,7 +20,7 @@
 //! **Exactly once.** Recovered batches are resent with their original `(run id, seq)`, so
 //! the learner's per-run de-duplication counts each once however often it is resent.
 
-use keyexprs::{decode, Ack, TransitionBatch};
+use keyexprs::{Ack, TransitionBatch, decode};
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::{self, File, OpenOptions};
 use std::io::{Read, Write};
@@ -400,8 +400,8 @@ fn parse_record(data: &[u8]) -> Option<(usize, &[u8])> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::Transition;
-    use keyexprs::{encode, PackedTransitions, RunAck, Source, SCHEMA_VERSION};
+    use agents::model::Transition;
+    use keyexprs::{PackedTransitions, RunAck, SCHEMA_VERSION, Source, encode};
     use std::borrow::Cow;
 
     pub(crate) fn batch_bytes(run_id: u64, seq: u64, n: usize) -> Vec<u8> {

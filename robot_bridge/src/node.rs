@@ -21,15 +21,14 @@ use crate::journal::Journal;
 use crate::safety::SafetyLimits;
 use anyhow::Context;
 use keyexprs::latest;
-use keyexprs::presence::LearnerPresence;
-use keyexprs::robot::{BridgeStats, EStop, JournalStats, PoseMsg};
-use keyexprs::{
-    decode, encode, from_json, Ack, FleetKeys, PackedTransitions, Policy, Role, Source,
-    TransitionBatch, WireMessage, WorkerStats, ZenohArgs, SCHEMA_VERSION,
-};
+use keyexprs::runtime::LearnerPresence;
+use keyexprs::{BridgeStats, EStop, JournalStats, PoseMsg};
+use keyexprs::{Ack, FleetKeys, PackedTransitions, Policy, Role, SCHEMA_VERSION, Source, TransitionBatch, WireMessage, WorkerStats, decode, encode, from_json};
+use keyexprs::runtime::ZenohArgs;
 use serde::Serialize;
-use sim::mdp::{snake_spec, SnakeGrid};
-use sim::{SimConfig, Terrain, TerrainType};
+use agents::envs::snake::SnakeGrid;
+use sim::config::SimConfig;
+use sim::terrain::{Terrain, TerrainType};
 use std::borrow::Cow;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
@@ -104,8 +103,8 @@ impl Bridge {
         cfg.validate()?;
         let keys = FleetKeys::new(&zenoh.fleet)?;
         let sim = load_sim_config(&cfg)?;
-        let spec = snake_spec(&sim);
-        let env_hash = keyexprs::env_hash(&spec);
+        let spec = sim.task().spec();
+        let env_hash = spec.fingerprint();
         let sizes = *spec.ram.spec();
         let journal = Journal::open(
             &cfg.journal.dir,
@@ -178,7 +177,7 @@ impl Bridge {
                     .callback(
                         move |s| match from_json::<PoseMsg>(&s.payload().to_bytes()) {
                             Ok(p) if p.schema_version == SCHEMA_VERSION && p.is_finite() => inputs
-                                .set_pose(sim::Pose2 {
+                                .set_pose(agents::envs::snake::Pose2 {
                                     x: p.x,
                                     y: p.y,
                                     theta: p.theta,
@@ -643,6 +642,6 @@ impl Courier {
     }
 
     fn publish_stats(&self) {
-        keyexprs::stats::publish_stats(&self.session, &self.stats_key, &self.stats());
+        keyexprs::runtime::publish_stats(&self.session, &self.stats_key, &self.stats());
     }
 }

@@ -5,7 +5,7 @@
 //! Priority, first match wins: remote e-stop, local e-stop, hardware fault, lost pose, no
 //! policy, stale policy, journal full, awaiting reset; otherwise acting.
 
-use keyexprs::robot::SafetyState;
+use keyexprs::SafetyState;
 use std::time::Duration;
 
 /// The limits from the bridge config.

@@ -9,8 +9,9 @@
 //! The `learner` and `sim-worker` binaries are taken from the bridge's target directory
 //! (`cargo build --release -p learner -p sim` builds them; the workspace test run does).
 
-use keyexprs::robot::BridgeStats;
-use keyexprs::{FleetKeys, Role, ZenohArgs};
+use keyexprs::BridgeStats;
+use keyexprs::{FleetKeys, Role};
+use keyexprs::runtime::ZenohArgs;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::sync::{Arc, Mutex};

@@ -3,12 +3,13 @@
 //! lost pose. Latency is measured from just before the command is sent to the instant the
 //! virtual valves were vented (the robot's valve probe).
 
-use keyexprs::robot::{EStop, SafetyState};
-use keyexprs::{FleetKeys, Mode, Policy, ZenohArgs, SCHEMA_VERSION};
+use keyexprs::{EStop, SafetyState};
+use keyexprs::{FleetKeys, Policy, SCHEMA_VERSION};
+use keyexprs::runtime::{Mode, ZenohArgs};
 use robot_bridge::config::PoseSourceKind;
 use robot_bridge::{Bridge, BridgeConfig};
-use sim::mdp::snake_spec;
-use sim::{Pose2, SimConfig};
+use agents::envs::snake::Pose2;
+use sim::config::SimConfig;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -28,12 +29,12 @@ fn config(name: &str) -> BridgeConfig {
 
 /// A policy for the default snake MDP that always takes the fastest primitive.
 fn policy(fleet: &str, version: u64) -> Policy {
-    let spec = snake_spec(&SimConfig::default());
+    let spec = SimConfig::default().task().spec();
     let n = spec.ram.spec().n_states;
     Policy {
         schema_version: SCHEMA_VERSION,
         fleet: fleet.into(),
-        env_hash: keyexprs::env_hash(&spec),
+        env_hash: spec.fingerprint(),
         version,
         agent: "test".into(),
         actions: vec![7; n],

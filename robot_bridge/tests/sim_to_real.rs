@@ -8,11 +8,13 @@
 //! separately); the arena is 9x9 cells with the border cells as goals and the start in the
 //! centre, so no relocation is ever clamped by a wall.
 
-use agents::{CountTable, RamSpec, Transition};
+use agents::model::{CountTable, RamSpec, Transition};
 use learner::sim_to_real::SimToReal;
 use robot_bridge::hardware::virtual_robot::RealityGap;
-use sim::mdp::N_OUTCOMES;
-use sim::{SimConfig, SnakeBatch, Terrain, TerrainType};
+use agents::envs::snake::N_OUTCOMES;
+use sim::config::SimConfig;
+use sim::mdp::MultiSnakeMdp;
+use sim::terrain::{Terrain, TerrainType};
 use std::sync::Arc;
 
 const N_TYPES: usize = 4;
@@ -42,7 +44,7 @@ fn sample(cfg: &SimConfig, seed: u64, samples: usize) -> CountTable {
             labels.push((k as u32, a as u16));
         }
     }
-    let mut batch = SnakeBatch::with_terrains(cfg.clone(), seed, terrains).unwrap();
+    let mut batch = MultiSnakeMdp::with_terrains(cfg.clone(), seed, terrains).unwrap();
     let actions: Vec<u16> = labels.iter().map(|l| l.1).collect();
     let mut table = CountTable::new(RamSpec {
         n_states: N_TYPES,

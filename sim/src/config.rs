@@ -5,36 +5,9 @@
 //! degrees). A missing field takes its default, an unknown field is an error, and
 //! [`SimConfig::validate`] rejects non-finite or out-of-range numbers before any physics runs.
 
-use agents::gait::PrimitiveSet;
+use agents::envs::snake::{ConfigError, MdpConfig, SnakeGrid, SnakeTaskConfig, read_config_file};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Why a configuration was rejected.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// The file could not be read.
-    #[error("reading {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// The JSON did not parse or did not match the schema.
-    #[error("parsing config: {0}")]
-    Parse(#[from] serde_json::Error),
-    /// A value is out of its range.
-    #[error("invalid config: {0}")]
-    Invalid(String),
-    /// A config file that did not parse or validate.
-    #[error("sim config {path}: {source}")]
-    InFile {
-        /// The file.
-        path: String,
-        /// What was wrong with it.
-        source: Box<ConfigError>,
-    },
-}
 
 /// The whole simulation: integrator, body, actuation, terrain, sensors and the MDP.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -273,49 +246,6 @@ impl Default for SensorConfig {
     }
 }
 
-/// The task and the action set of the snake MDP.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct MdpConfig {
-    /// The motion primitives (gait frequency, phase delay, hold time, (A, phi) pairs).
-    pub primitives: PrimitiveSet,
-    /// Start cell `[x, y]`.
-    pub start_cell: [usize; 2],
-    /// Start heading sector (0 = +x, 1 = +y, 2 = -x, 3 = -y).
-    pub start_heading: usize,
-    /// Uniform jitter of the start position, as a fraction of a cell (0 = the cell centre).
-    pub start_jitter: f64,
-    /// Goal cells `[x, y]`: entering one ends the episode.
-    pub goals: Vec<[usize; 2]>,
-    /// Hazard cells `[x, y]`: entering one costs `hazard_reward`.
-    pub hazards: Vec<[usize; 2]>,
-    /// Reward on entering a goal cell.
-    pub goal_reward: f64,
-    /// Reward on entering a hazard cell.
-    pub hazard_reward: f64,
-    /// Reward of every step.
-    pub step_reward: f64,
-    /// Discount factor.
-    pub gamma: f64,
-}
-
-impl Default for MdpConfig {
-    fn default() -> Self {
-        MdpConfig {
-            primitives: PrimitiveSet::standard(),
-            start_cell: [1, 1],
-            start_heading: 0,
-            start_jitter: 0.3,
-            goals: vec![[6, 6]],
-            hazards: vec![[3, 4], [4, 3]],
-            goal_reward: 1.0,
-            hazard_reward: -0.5,
-            step_reward: -0.01,
-            gamma: 0.95,
-        }
-    }
-}
-
 impl SimConfig {
     /// Parses and validates JSON; missing fields take their defaults.
     pub fn from_json(text: &str) -> Result<Self, ConfigError> {
@@ -326,14 +256,7 @@ impl SimConfig {
 
     /// Reads, parses and validates a JSON file; every error names the file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::from_json(&text).map_err(|e| ConfigError::InFile {
-            path: path.display().to_string(),
-            source: Box::new(e),
-        })
+        read_config_file(path, Self::from_json)
     }
 
     /// [`Self::load`] of `path`, or the built-in defaults without one.
@@ -341,7 +264,8 @@ impl SimConfig {
         path.map_or_else(|| Ok(Self::default()), Self::load)
     }
 
-    /// Rejects non-finite numbers, empty sizes and cells outside the grid.
+    /// Rejects non-finite or out-of-range physics and everything
+    /// [`SnakeTaskConfig::validate`] rejects.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let positive = [
             ("dt_s", self.dt_s),
@@ -351,8 +275,6 @@ impl SimConfig {
             ("body.width_m", self.body.width_m),
             ("actuation.pwm_hz", self.actuation.pwm_hz),
             ("actuation.pressure_tau_s", self.actuation.pressure_tau_s),
-            ("terrain.cell_m", self.terrain.cell_m),
-            ("mdp.primitives.duration_s", self.mdp.primitives.duration_s),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -370,7 +292,6 @@ impl SimConfig {
                 self.actuation.joint_damping_nms_per_rad,
             ),
             ("sensor.noise_std_per_m", self.sensor.noise_std_per_m),
-            ("mdp.start_jitter", self.mdp.start_jitter),
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -400,29 +321,25 @@ impl SimConfig {
                 "solver_iterations and segments_per_link must be >= 1",
             ));
         }
-        if self.terrain.nx == 0 || self.terrain.ny == 0 {
-            return Err(invalid("the terrain grid is empty"));
-        }
-        if self.mdp.start_jitter > 1.0 {
-            return Err(invalid("mdp.start_jitter must be <= 1"));
-        }
+        self.task().validate()?;
         let m = &self.mdp;
-        if m.primitives.is_empty() {
-            return Err(invalid("mdp.primitives is empty"));
-        }
-        for c in m.goals.iter().chain(&m.hazards).chain([&m.start_cell]) {
-            if c[0] >= self.terrain.nx || c[1] >= self.terrain.ny {
-                return Err(invalid(format!("cell {c:?} outside the grid")));
-            }
-        }
-        if m.start_heading >= 4 {
-            return Err(invalid("mdp.start_heading must be 0..4"));
-        }
         let steps = m.primitives.duration_s / self.dt_s;
         if steps < 1.0 {
             return Err(invalid("a primitive is shorter than one time step"));
         }
         Ok(())
+    }
+
+    /// The task part of this config (grid and `mdp` section), as the learner reads it.
+    pub fn task(&self) -> SnakeTaskConfig {
+        SnakeTaskConfig {
+            grid: SnakeGrid {
+                nx: self.terrain.nx,
+                ny: self.terrain.ny,
+            },
+            cell_m: self.terrain.cell_m,
+            mdp: self.mdp.clone(),
+        }
     }
 
     /// Physics steps in one held primitive.
@@ -451,6 +368,12 @@ mod tests {
         assert_eq!(c.dt_s, 0.002);
         assert_eq!(c.body, BodyConfig::default());
         assert!(SimConfig::from_json(r#"{"dt": 0.002}"#).is_err());
+    }
+
+    #[test]
+    fn the_task_view_of_a_file_is_the_task_of_its_config() {
+        let text = include_str!("../config/snake.default.json");
+        assert_eq!(SnakeTaskConfig::from_json(text).unwrap(), SimConfig::default().task());
     }
 
     #[test]

@@ -7,7 +7,7 @@
 //!   dynamics, Eq. 1 gait and the validation curvature wave.
 //! - [`world`]: many isolated snakes per Rapier world, worlds on several threads.
 //! - [`sensors`]: noisy per-link curvature sensors.
-//! - [`mdp`]: the snake MDP (`agents::Environment`) and its batched many-snake form.
+//! - [`mdp`]: the snake MDP (`agents::envs::Environment`) and its batched many-snake form.
 
 pub mod config;
 pub mod friction;
@@ -20,9 +20,3 @@ pub mod terrain;
 #[cfg(feature = "worker")]
 pub mod worker;
 pub mod world;
-
-pub use config::{ConfigError, SimConfig};
-pub use mdp::{SnakeBatch, SnakeMdp};
-pub use snake::{CurvatureWave, Drive, Pose2, Snake};
-pub use terrain::{Terrain, TerrainType};
-pub use world::SnakeWorld;

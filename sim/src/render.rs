@@ -7,8 +7,8 @@
 //! number, and [`cells_csv`] / [`parse_cells_csv`] are the per-cell `x,y,type` file the
 //! `render` binary reads and `snakectl render` writes.
 
-use crate::config::MdpConfig;
-use crate::mdp::SnakeGrid;
+use agents::envs::snake::MdpConfig;
+use agents::envs::snake::SnakeGrid;
 use crate::terrain::{Terrain, TerrainType};
 use anyhow::{bail, Context};
 use plotters::coord::types::RangedCoordf64;
@@ -25,7 +25,7 @@ pub fn cell_majority(grid: &SnakeGrid, state_types: &[Option<u32>]) -> Vec<Optio
     let mut votes: Vec<BTreeMap<u32, usize>> = vec![BTreeMap::new(); grid.nx * grid.ny];
     for (s, t) in state_types.iter().enumerate().take(grid.n_states()) {
         if let Some(k) = t {
-            let c = grid.decode(s as agents::StateId);
+            let c = grid.decode(s as agents::model::StateId);
             *votes[c.y * grid.nx + c.x].entry(*k).or_default() += 1;
         }
     }
@@ -50,7 +50,7 @@ pub struct Agreement {
     /// one-to-one matching of learned types to terrain types (unmatched types count wrong).
     pub matched: f64,
     /// The adjusted Rand index of the learned and true partitions of the known cells
-    /// ([`agents::metrics::adjusted_rand_index`]).
+    /// ([`agents::experiment::adjusted_rand_index`]).
     pub ari: f64,
 }
 
@@ -75,7 +75,7 @@ pub fn agreement(terrain: &Terrain, cells: &[Option<u32>]) -> Option<Agreement> 
         known_cells: truth.len(),
         cells: cells.len(),
         matched: best_matching(&truth, &learned) as f64 / truth.len() as f64,
-        ari: agents::metrics::adjusted_rand_index(&truth, &learned),
+        ari: agents::experiment::adjusted_rand_index(&truth, &learned),
     })
 }
 
@@ -312,7 +312,7 @@ pub fn scene_svg(scene: &Scene) -> anyhow::Result<String> {
 mod tests {
     use super::*;
     use crate::config::TerrainConfig;
-    use crate::mdp::CellState;
+    use agents::envs::snake::CellState;
 
     fn grid() -> SnakeGrid {
         SnakeGrid { nx: 3, ny: 2 }

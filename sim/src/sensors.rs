@@ -2,7 +2,7 @@
 //! Gaussian noise `N(0, sigma^2)`, drawn from a seeded generator (reproducible per seed).
 
 use crate::snake::Snake;
-use agents::gait::N_LINKS;
+use agents::envs::snake::N_LINKS;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier2d::prelude::PhysicsWorld;

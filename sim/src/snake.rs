@@ -24,20 +24,9 @@
 use crate::config::SimConfig;
 use crate::friction::{surface_force, Element};
 use crate::terrain::Terrain;
-use agents::gait::{duty_cycles, GaitParams, MotionPrimitive, N_LINKS};
+use agents::envs::snake::{GaitParams, MotionPrimitive, N_LINKS, Pose2, duty_cycles};
 use rapier2d::prelude::*;
 use std::f64::consts::TAU;
-
-/// A planar pose: position (m) and heading (rad, from +x).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose2 {
-    /// x, m.
-    pub x: f64,
-    /// y, m.
-    pub y: f64,
-    /// Heading, rad.
-    pub theta: f64,
-}
 
 /// A prescribed curvature wave `kappa(s, t) = kappa0 sin(2 pi (s / lambda + f t))`, `s` the arc
 /// length from the tail: it travels tailward at `lambda f`, so the snake should move headward.

@@ -2,7 +2,8 @@
 //! `beta: S -> K` of the relocation action model: the physics reads them, the learner never
 //! does.
 
-use crate::config::{ConfigError, LayoutSource, SurfaceParams, Surfaces, TerrainConfig};
+use agents::envs::snake::{ConfigError, SnakeGrid};
+use crate::config::{LayoutSource, SurfaceParams, Surfaces, TerrainConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -133,9 +134,15 @@ impl Terrain {
 
     /// The cell holding a point, clamped to the grid.
     pub fn cell_of(&self, x: f64, y: f64) -> (usize, usize) {
-        let clampi =
-            |v: f64, n: usize| (v / self.cell_m).floor().clamp(0.0, (n - 1) as f64) as usize;
-        (clampi(x, self.nx), clampi(y, self.ny))
+        self.grid().cell_of(self.cell_m, x, y)
+    }
+
+    /// The grid of the MDP's states over this terrain.
+    pub fn grid(&self) -> SnakeGrid {
+        SnakeGrid {
+            nx: self.nx,
+            ny: self.ny,
+        }
     }
 
     /// The type of cell `(cx, cy)`.

@@ -13,7 +13,8 @@
 //! depend on scheduling.
 
 use crate::config::SimConfig;
-use crate::snake::{Drive, Pose2, Snake};
+use crate::snake::{Drive, Snake};
+use agents::envs::snake::Pose2;
 use crate::terrain::Terrain;
 use rapier2d::prelude::*;
 use std::sync::Arc;
@@ -167,7 +168,7 @@ impl SnakeWorld {
     }
 }
 
-/// Runs `f` on every item (worlds, or whole `SnakeBatch`es) on `threads` threads, item `w`
+/// Runs `f` on every item (worlds, or whole `MultiSnakeMdp`es) on `threads` threads, item `w`
 /// always on thread `w % threads`.
 pub fn for_each_world<T, F>(items: &mut [T], threads: usize, f: F)
 where

@@ -1,10 +1,14 @@
 //! The snake MDP: determinism, consistency with eta, and terrain that the outcomes reveal.
 
-use agents::{ActionId, Environment, OutcomeId};
+use agents::envs::Environment;
+use agents::model::{ActionId, OutcomeId};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim::mdp::{SnakeBatch, N_OUTCOMES};
-use sim::{SimConfig, SnakeMdp, Terrain, TerrainType};
+use agents::envs::snake::N_OUTCOMES;
+use sim::mdp::MultiSnakeMdp;
+use sim::config::SimConfig;
+use sim::mdp::SnakeMdp;
+use sim::terrain::{Terrain, TerrainType};
 use std::sync::Arc;
 
 fn actions(seed: u64, n: usize, n_actions: usize) -> Vec<ActionId> {
@@ -15,8 +19,8 @@ fn actions(seed: u64, n: usize, n_actions: usize) -> Vec<ActionId> {
 }
 
 /// Snake 0's transitions and final body, bit for bit.
-fn trace_of_snake_0(n_snakes: usize, seed: u64) -> (Vec<agents::Step>, Vec<u64>) {
-    let mut b = SnakeBatch::new(SimConfig::default(), seed, n_snakes).unwrap();
+fn trace_of_snake_0(n_snakes: usize, seed: u64) -> (Vec<agents::envs::Step>, Vec<u64>) {
+    let mut b = MultiSnakeMdp::new(SimConfig::default(), seed, n_snakes).unwrap();
     let seqs: Vec<Vec<ActionId>> = (0..n_snakes)
         .map(|k| actions(100 + k as u64, 25, 9))
         .collect();
@@ -44,8 +48,8 @@ fn same_seed_same_trajectory_whatever_the_number_of_snakes() {
 #[test]
 fn batches_on_threads_match_batches_in_sequence() {
     let run = |threads: usize| {
-        let mut batches: Vec<SnakeBatch> = (0..3)
-            .map(|k| SnakeBatch::new(SimConfig::default(), k, 4).unwrap())
+        let mut batches: Vec<MultiSnakeMdp> = (0..3)
+            .map(|k| MultiSnakeMdp::new(SimConfig::default(), k, 4).unwrap())
             .collect();
         let mut out = vec![Vec::new(); 3];
         for t in 0..5 {
@@ -65,7 +69,7 @@ fn batches_on_threads_match_batches_in_sequence() {
 #[test]
 fn transitions_follow_eta_and_rarely_saturate() {
     let cfg = SimConfig::default();
-    let mut b = SnakeBatch::new(cfg, 7, 8).unwrap();
+    let mut b = MultiSnakeMdp::new(cfg, 7, 8).unwrap();
     let spec = b.spec().clone();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut moved = 0;
@@ -123,7 +127,7 @@ fn reaching_the_goal_ends_the_episode_at_the_start() {
     assert!(st.transition.reward > 0.5);
     assert_eq!(st.next, start);
     assert_eq!(env.state(), start);
-    assert_eq!(env.batch().stats().episodes, 1);
+    assert_eq!(env.snakes().stats().episodes, 1);
 }
 
 #[test]
@@ -131,7 +135,7 @@ fn out_of_range_actions_are_clamped_and_counted() {
     let mut env = SnakeMdp::new(SimConfig::default(), 1).unwrap();
     let st = env.step(99);
     assert_eq!(st.transition.action, 8);
-    assert_eq!(env.batch().stats().bad_actions, 1);
+    assert_eq!(env.snakes().stats().bad_actions, 1);
 }
 
 /// Total variation distance between two outcome histograms.
@@ -189,7 +193,7 @@ fn smooth_floor_outcomes_differ_from_carpet() {
             }
         })
         .collect();
-    let mut b = SnakeBatch::with_terrains(cfg, 5, terrains).unwrap();
+    let mut b = MultiSnakeMdp::with_terrains(cfg, 5, terrains).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let (mut on_carpet, mut on_smooth) = (Vec::new(), Vec::new());
     for _ in 0..25 {

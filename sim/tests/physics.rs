@@ -1,8 +1,12 @@
 //! Behaviour of the snake physics: locomotion laws that must hold for the right reasons.
 
-use agents::gait::{GaitParams, MotionPrimitive};
+use agents::envs::snake::{GaitParams, MotionPrimitive};
 use sim::config::SurfaceParams;
-use sim::{CurvatureWave, Drive, Pose2, SimConfig, SnakeWorld, Terrain, TerrainType};
+use agents::envs::snake::Pose2;
+use sim::config::SimConfig;
+use sim::snake::{CurvatureWave, Drive};
+use sim::terrain::{Terrain, TerrainType};
+use sim::world::SnakeWorld;
 use std::f64::consts::FRAC_PI_2;
 use std::sync::Arc;
 

@@ -3,15 +3,15 @@
 //! and of SC-Rmax learning `K` (CRP reclustering plus the same planning) on the 2048 states.
 //! Prints the figures; `--json PATH` writes them as one JSON object.
 
-use agents::grid::{GridConfig, GridWorld};
-use agents::learner::Learner;
-use agents::sampling::categorical;
-use agents::sc_rmax::{ScRmax, ScRmaxConfig};
-use agents::sc_rmax_auto::{ScRmaxAuto, ScRmaxAutoConfig};
-use agents::synthetic::{heading_grid, PlantedModel};
-use agents::task::EnvSpec;
-use agents::transition::Transition;
-use agents::CountTable;
+use agents::envs::{GridConfig, GridWorld};
+use agents::learners::Learner;
+use agents::envs::categorical;
+use agents::learners::{ScRmax, ScRmaxConfig};
+use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
+use agents::envs::{PlantedModel, heading_grid};
+use agents::model::EnvSpec;
+use agents::model::Transition;
+use agents::model::CountTable;
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -72,7 +72,7 @@ fn time_updates(
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let grid = GridWorld::new(GridConfig::default())?;
-    let grid_env = agents::Environment::spec(&grid).clone();
+    let grid_env = agents::envs::Environment::spec(&grid).clone();
     // Counts from the grid's own true laws: 20 samples per open state.
     let mut grid_counts = CountTable::new(*grid_env.ram.spec());
     let mut rng = ChaCha8Rng::seed_from_u64(3);

@@ -4,11 +4,11 @@
 //! `--clusters auto` runs SC-Rmax learning its number of types; `--k-sweep` runs the
 //! experiment of [`k_sweep`] instead.
 
-use agents::any_learner::{Clusters, LearnerKind, LearnerParams};
-use agents::bounds::l1_known_threshold;
-use agents::experiment::{run_grid, RunConfig, RunTrace};
-use agents::grid::GridConfig;
-use agents::planner::ValueIteration;
+use agents::learners::{Clusters, LearnerKind, LearnerParams};
+use agents::learners::l1_known_threshold;
+use agents::experiment::{RunConfig, RunTrace, run_grid};
+use agents::envs::GridConfig;
+use agents::planning::ValueIteration;
 use clap::parser::ValueSource;
 use clap::{CommandFactory, FromArgMatches, Parser};
 use indicatif::{ProgressBar, ProgressStyle};

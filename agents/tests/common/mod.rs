@@ -1,9 +1,9 @@
 //! Shared by the agents test files.
 
-use agents::any_learner::{LearnerKind, LearnerParams};
-use agents::experiment::{run_grid, RunConfig, RunTrace};
-use agents::grid::GridConfig;
-use agents::planner::ValueIteration;
+use agents::learners::{LearnerKind, LearnerParams};
+use agents::experiment::{RunConfig, RunTrace, run_grid};
+use agents::envs::GridConfig;
+use agents::planning::ValueIteration;
 
 /// A `steps`-sample run of `kind` on the default 3-type grid of `seed` (m = 46, model
 /// precision 0.2, policy 0.1, evaluated every 500 steps).

@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use deploy::up::UpArgs;
-use keyexprs::ZenohArgs;
+use keyexprs::runtime::ZenohArgs;
 use learner::LearnerArgs;
 use sim::worker::WorkerArgs;
 use std::time::Duration;
@@ -72,7 +72,7 @@ enum Watch {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    keyexprs::logging::init("warn");
+    keyexprs::runtime::init_logging("warn");
     match Cli::parse().command {
         Command::Up(args) => deploy::up::run(args).await.map(drop),
         Command::Watch {

@@ -3,11 +3,9 @@
 //! process, nodes started with a config file, and forged messages to try the list with.
 
 use super::{snakectl, Cluster};
-use agents::Transition;
+use agents::model::Transition;
 use deploy::children::ChildProc;
-use keyexprs::{
-    encode, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch, SCHEMA_VERSION,
-};
+use keyexprs::{FleetKeys, PackedTransitions, Policy, Role, SCHEMA_VERSION, Source, TransitionBatch, encode};
 use rand::distr::{Alphanumeric, SampleString};
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
@@ -101,12 +99,12 @@ pub fn spawn_node(c: &Cluster, name: &str, config: &Path, cmd: &str, extra: &[&s
 
 /// A well-formed policy of `fleet` with version `version`, from nobody entitled to send it.
 pub fn forged_policy(fleet: &str, version: u64) -> Vec<u8> {
-    let spec = sim::worker::EnvArgs::default().spec().unwrap();
+    let spec = agents::envs::EnvArgs::default().spec().unwrap();
     let n = spec.ram.spec().n_states;
     encode(&Policy {
         schema_version: SCHEMA_VERSION,
         fleet: fleet.into(),
-        env_hash: keyexprs::env_hash(&spec),
+        env_hash: spec.fingerprint(),
         version,
         agent: "forged".into(),
         actions: vec![0; n],
@@ -177,7 +175,7 @@ pub const FORGED_TRANSITIONS: usize = 50;
 
 /// A well-formed batch of [`FORGED_TRANSITIONS`] transitions from `worker`.
 pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
-    let spec = sim::worker::EnvArgs::default().spec().unwrap();
+    let spec = agents::envs::EnvArgs::default().spec().unwrap();
     let ts = vec![
         Transition {
             state: 0,
@@ -190,7 +188,7 @@ pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
     encode(&TransitionBatch {
         schema_version: SCHEMA_VERSION,
         fleet: Cow::Borrowed(fleet),
-        env_hash: keyexprs::env_hash(&spec),
+        env_hash: spec.fingerprint(),
         source,
         worker_id: Cow::Borrowed(worker),
         run_id: 1,

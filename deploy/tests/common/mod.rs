@@ -6,8 +6,9 @@
 pub mod acl;
 
 use deploy::children::{free_port, ChildProc};
-use keyexprs::latest::newest_policy;
-use keyexprs::{FleetKeys, Policy, Role, ZenohArgs};
+use keyexprs::runtime::newest_policy;
+use keyexprs::{FleetKeys, Policy, Role};
+use keyexprs::runtime::ZenohArgs;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 

@@ -23,14 +23,12 @@
 use anyhow::{bail, ensure, Context};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use keyexprs::{
-    decode, encode, from_json, to_json, Ack, FleetKeys, LearnerStats, PackedTransitions, Policy,
-    Role, Source, TransitionBatch, WireMessage, ZenohArgs, SCHEMA_VERSION,
-};
+use keyexprs::{Ack, FleetKeys, LearnerStats, PackedTransitions, Policy, Role, SCHEMA_VERSION, Source, TransitionBatch, WireMessage, decode, encode, from_json, to_json};
+use keyexprs::runtime::ZenohArgs;
 use learner::{IngestConfig, IngestOutcome, Ingestor, LearnerArgs};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use sim::worker::EnvArgs;
+use agents::envs::EnvArgs;
 use std::borrow::Cow;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -133,7 +131,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     // The workers' sessions open while the child is still starting: zenoh's warning that
     // its scouting delay elapsed before the connection is expected here.
-    keyexprs::logging::init("warn,zenoh::net::runtime::orchestrator=error");
+    keyexprs::runtime::init_logging("warn,zenoh::net::runtime::orchestrator=error");
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
@@ -844,7 +842,7 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         a.workers >= 1 && a.batch >= 1 && a.window >= 1,
         "--workers, --batch and --window must be at least 1"
     );
-    let env_hash = keyexprs::env_hash(&EnvArgs::default().spec()?);
+    let env_hash = EnvArgs::default().spec()?.fingerprint();
     let dir = TempDir(std::env::temp_dir().join(format!("bench-ingest-{}", std::process::id())));
     std::fs::create_dir_all(&dir.0)?;
     let bytes = payload_bytes(a.batch, env_hash)?;

@@ -14,7 +14,7 @@ struct Cli {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    keyexprs::logging::init("info");
+    keyexprs::runtime::init_logging("info");
     let summary = run(Cli::parse().learner).await?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -9,7 +9,8 @@
 //! policy whose `real_transitions` covers it.
 
 use clap::Parser;
-use keyexprs::{decode, FleetKeys, Mode, Policy, Source, TransitionBatch, ZenohArgs};
+use keyexprs::{FleetKeys, Policy, Source, TransitionBatch, decode};
+use keyexprs::runtime::{Mode, ZenohArgs};
 use robot_bridge::config::{HardwareConfig, VirtualConfig};
 use robot_bridge::{Bridge, BridgeConfig};
 use serde::Serialize;
@@ -89,7 +90,7 @@ fn pct(v: &mut [f64], q: f64) -> f64 {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    keyexprs::logging::init("warn");
+    keyexprs::runtime::init_logging("warn");
     let cli = Cli::parse();
     let fleet = "bench";
     let port = std::net::TcpListener::bind("127.0.0.1:0")?

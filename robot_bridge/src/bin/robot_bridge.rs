@@ -15,7 +15,7 @@ struct Cli {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    keyexprs::logging::init("info");
+    keyexprs::runtime::init_logging("info");
     let summary = robot_bridge::cli::run(Cli::parse().args).await?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -13,8 +13,8 @@ pub mod virtual_robot;
 #[cfg(feature = "rpi")]
 pub mod rpi;
 
-use agents::gait::{duty_cycles, GaitParams, MotionPrimitive, N_LINKS};
-use sim::Pose2;
+use agents::envs::snake::{GaitParams, MotionPrimitive, N_LINKS, duty_cycles};
+use agents::envs::snake::Pose2;
 
 /// What the valves do during the next control period.
 #[derive(Debug, Clone, Copy, PartialEq)]

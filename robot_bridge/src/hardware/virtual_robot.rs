@@ -10,13 +10,17 @@
 //! sampling instants as the controller's), [`Actuation::Vent`] a zero-amplitude drive.
 
 use super::{Actuation, Hardware, HardwareError};
-use agents::gait::{GaitParams, MotionPrimitive, N_LINKS};
+use agents::envs::snake::{GaitParams, MotionPrimitive, N_LINKS};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sim::config::SurfaceParams;
 use sim::sensors::CurvatureSensor;
-use sim::{Drive, Pose2, SimConfig, SnakeWorld, Terrain};
+use agents::envs::snake::Pose2;
+use sim::config::SimConfig;
+use sim::snake::Drive;
+use sim::terrain::Terrain;
+use sim::world::SnakeWorld;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -242,7 +246,7 @@ mod tests {
     #[test]
     fn the_gait_bends_the_links_and_venting_relaxes_them() {
         let mut r = VirtualRobot::new(&SimConfig::default(), &RealityGap::NONE, 3).unwrap();
-        let p = agents::gait::PrimitiveSet::standard();
+        let p = agents::envs::snake::PrimitiveSet::standard();
         let period = 1.0 / 60.0;
         for k in 0..30 {
             let act = Actuation::Gait {

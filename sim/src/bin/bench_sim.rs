@@ -8,13 +8,18 @@
 //! Build with `--features rapier-profiler` to split the Rapier step into its stages
 //! (without it those rows read 0 and all Rapier time is in "rapier other").
 
-use agents::ActionId;
+use agents::model::ActionId;
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim::config::LayoutSource;
-use sim::world::{step_worlds, StepProfile};
-use sim::{Drive, Pose2, SimConfig, SnakeBatch, SnakeWorld, Terrain};
+use sim::world::{StepProfile, step_worlds};
+use agents::envs::snake::Pose2;
+use sim::config::SimConfig;
+use sim::mdp::MultiSnakeMdp;
+use sim::snake::Drive;
+use sim::terrain::Terrain;
+use sim::world::SnakeWorld;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -125,7 +130,7 @@ fn multi_thread_per_core(cfg: &SimConfig, threads: usize, seconds: f64) -> anyho
 
 /// Transitions per second of one 8-snake batch, and the fraction of saturated relocations.
 fn mdp_rate(cfg: &SimConfig, n_steps: usize) -> anyhow::Result<(f64, f64)> {
-    let mut batch = SnakeBatch::new(cfg.clone(), 11, 8)?;
+    let mut batch = MultiSnakeMdp::new(cfg.clone(), 11, 8)?;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let n_actions = cfg.mdp.primitives.len();
     let t0 = Instant::now();

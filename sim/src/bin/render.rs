@@ -11,13 +11,15 @@
 //! line, cells left out and empty types are allowed, and those cells are drawn blank);
 //! `snakectl render` writes one from a live learner.
 
-use agents::ActionId;
+use agents::model::ActionId;
 use anyhow::{bail, Context};
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim::render::{parse_cells_csv, scene_svg, write_atomically, Scene};
-use sim::{SimConfig, SnakeBatch, Terrain};
+use sim::render::{Scene, parse_cells_csv, scene_svg, write_atomically};
+use sim::config::SimConfig;
+use sim::mdp::MultiSnakeMdp;
+use sim::terrain::Terrain;
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
@@ -80,9 +82,9 @@ fn main() -> anyhow::Result<()> {
     };
 
     // The rollout: the body after every primitive.
-    let mut batch = SnakeBatch::new(cfg.clone(), args.seed, 1)?;
+    let mut batch = MultiSnakeMdp::new(cfg.clone(), args.seed, 1)?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let body_of = |b: &SnakeBatch| b.world().snake(0).centre_line(b.world().physics());
+    let body_of = |b: &MultiSnakeMdp| b.world().snake(0).centre_line(b.world().physics());
     let mut bodies = vec![body_of(&batch)];
     let mut episodes = 0;
     for t in 0..args.steps {

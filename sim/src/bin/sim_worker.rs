@@ -1,7 +1,7 @@
 //! `sim-worker`: runs environments on the learner's latest policy and streams transitions.
 
 use clap::Parser;
-use sim::worker::{run, WorkerArgs};
+use sim::worker::{WorkerArgs, run};
 
 /// Runs M simulated environments and sends their transitions to the learner over Zenoh.
 #[derive(Parser)]
@@ -13,7 +13,7 @@ struct Cli {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    keyexprs::logging::init("info");
+    keyexprs::runtime::init_logging("info");
     let summary = run(Cli::parse().worker).await?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

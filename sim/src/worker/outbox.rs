@@ -1,25 +1,28 @@
-//! The worker's bounded resend buffer: every batch sent stays here until the learner
+//! The worker's bounded in-memory resend store: every batch sent stays here until the learner
 //! acknowledges it. When the buffer is full the oldest batch is dropped and counted; the
-//! batches' `low_water` then tells the learner not to wait for it.
+//! batches' `low_water` then tells the learner not to wait for it (sim data is cheap: a
+//! worker never blocks on a missing learner).
 
+use keyexprs::runtime::ResendStore;
+use keyexprs::Ack;
 use std::collections::VecDeque;
+use std::convert::Infallible;
 use std::time::{Duration, Instant};
 
 /// One unacknowledged batch.
 #[derive(Debug, Clone)]
-struct Pending<P> {
+struct Pending {
     seq: u64,
-    payload: P,
+    payload: Vec<u8>,
     transitions: u64,
     sent_at: Instant,
 }
 
-/// Sequence numbering and the unacknowledged batches of one run.
+/// The unacknowledged batches of one run.
 #[derive(Debug, Clone)]
-pub struct Outbox<P> {
+pub struct Outbox {
     capacity: usize,
-    pending: VecDeque<Pending<P>>,
-    next_seq: u64,
+    pending: VecDeque<Pending>,
     /// Batches acknowledged.
     pub acked_batches: u64,
     /// Transitions in acknowledged batches.
@@ -30,13 +33,12 @@ pub struct Outbox<P> {
     pub dropped_transitions: u64,
 }
 
-impl<P: Clone> Outbox<P> {
+impl Outbox {
     /// A buffer holding at most `capacity` (at least 1) unacknowledged batches.
     pub fn new(capacity: usize) -> Self {
         Outbox {
             capacity: capacity.max(1),
             pending: VecDeque::new(),
-            next_seq: 0,
             acked_batches: 0,
             acked_transitions: 0,
             dropped_batches: 0,
@@ -44,18 +46,8 @@ impl<P: Clone> Outbox<P> {
         }
     }
 
-    /// The sequence number the next batch gets.
-    pub fn next_seq(&self) -> u64 {
-        self.next_seq
-    }
-
-    /// Every sequence number below this is acknowledged or dropped.
-    pub fn low_water(&self) -> u64 {
-        self.pending.front().map_or(self.next_seq, |p| p.seq)
-    }
-
-    /// Holds the just-sent batch numbered [`Outbox::next_seq`], dropping the oldest if full.
-    pub fn hold(&mut self, payload: P, transitions: u64, now: Instant) {
+    /// Holds batch `seq`, dropping the oldest if full.
+    pub fn hold(&mut self, seq: u64, payload: Vec<u8>, transitions: u64, now: Instant) {
         if self.pending.len() == self.capacity {
             if let Some(old) = self.pending.pop_front() {
                 self.dropped_batches += 1;
@@ -63,12 +55,11 @@ impl<P: Clone> Outbox<P> {
             }
         }
         self.pending.push_back(Pending {
-            seq: self.next_seq,
+            seq,
             payload,
             transitions,
             sent_at: now,
         });
-        self.next_seq += 1;
     }
 
     /// Frees every batch with `seq <= highest_contiguous`.
@@ -95,7 +86,7 @@ impl<P: Clone> Outbox<P> {
 
     /// The payloads to send again: those last sent before `now - after` (all of them for
     /// `after = 0`). Marks them sent at `now`.
-    pub fn due(&mut self, now: Instant, after: Duration) -> Vec<P> {
+    pub fn due(&mut self, now: Instant, after: Duration) -> Vec<Vec<u8>> {
         self.pending
             .iter_mut()
             .filter(|p| now.saturating_duration_since(p.sent_at) >= after)
@@ -104,6 +95,41 @@ impl<P: Clone> Outbox<P> {
                 p.payload.clone()
             })
             .collect()
+    }
+}
+
+impl ResendStore for Outbox {
+    type Error = Infallible;
+
+    fn hold(
+        &mut self,
+        _run_id: u64,
+        seq: u64,
+        transitions: u64,
+        payload: &[u8],
+        now: Instant,
+    ) -> Result<bool, Infallible> {
+        Outbox::hold(self, seq, payload.to_vec(), transitions, now);
+        Ok(true)
+    }
+
+    fn ack(&mut self, ack: &Ack, run_id: u64) -> Result<(), Infallible> {
+        if let Some(r) = ack.runs.iter().find(|r| r.run_id == run_id) {
+            Outbox::ack(self, r.highest_contiguous_seq);
+        }
+        Ok(())
+    }
+
+    fn due(&mut self, now: Instant, after: Duration) -> Vec<Vec<u8>> {
+        Outbox::due(self, now, after)
+    }
+
+    fn lowest_held(&self, _run_id: u64) -> Option<u64> {
+        self.pending.front().map(|p| p.seq)
+    }
+
+    fn held_batches(&self) -> u64 {
+        self.pending.len() as u64
     }
 }
 
@@ -116,29 +142,31 @@ mod tests {
         let t0 = Instant::now();
         let mut o = Outbox::new(3);
         for i in 0..5u64 {
-            assert_eq!(o.next_seq(), i);
-            o.hold(i, 10 + i, t0);
+            o.hold(i, vec![i as u8], 10 + i, t0);
         }
         assert_eq!((o.dropped_batches, o.dropped_transitions), (2, 21));
-        assert_eq!(o.low_water(), 2);
+        assert_eq!(o.lowest_held(0), Some(2));
         o.ack(3);
         assert_eq!((o.acked_batches, o.acked_transitions), (2, 25));
         assert_eq!(o.len(), 1);
-        assert_eq!(o.low_water(), 4);
+        assert_eq!(o.lowest_held(0), Some(4));
         o.ack(4);
         assert!(o.is_empty());
-        assert_eq!(o.low_water(), 5);
+        assert_eq!(o.lowest_held(0), None);
     }
 
     #[test]
     fn only_stale_batches_are_due() {
         let t0 = Instant::now();
         let mut o = Outbox::new(8);
-        o.hold("a", 1, t0);
-        o.hold("b", 1, t0 + Duration::from_secs(2));
+        o.hold(0, b"a".to_vec(), 1, t0);
+        o.hold(1, b"b".to_vec(), 1, t0 + Duration::from_secs(2));
         let later = t0 + Duration::from_millis(2500);
-        assert_eq!(o.due(later, Duration::from_secs(1)), ["a"]);
+        assert_eq!(o.due(later, Duration::from_secs(1)), [b"a".to_vec()]);
         assert!(o.due(later, Duration::from_secs(1)).is_empty());
-        assert_eq!(o.due(later, Duration::ZERO), ["a", "b"]);
+        assert_eq!(
+            o.due(later, Duration::ZERO),
+            [b"a".to_vec(), b"b".to_vec()]
+        );
     }
 }

@@ -1,6 +1,6 @@
 //! `fig3 --k-sweep`: how much does knowing the number of terrain types matter?
 //!
-//! Grids with `K*` true types (default 2, 3, 5, 8; the first `K*` of `agents::grid::TERRAINS`)
+//! Grids with `K*` true types (default 2, 3, 5, 8; the first `K*` of `agents::envs::TERRAINS`)
 //! and six learners that are not told `K*`: SC-Rmax learning `K` (`auto`), SC-Rmax told the
 //! true `K*`, told too few (`K* - 1`, at least 1) and too many (`2 K*`), Rmax and the
 //! known-type oracle. Writes `k_sweep.json` (per case and learner, samples to model precision
@@ -16,9 +16,9 @@
 //! goes away. The final model error (mean over the last [`FINAL_EVALS`] evaluations) shows it.
 
 use super::{measure, run_config, run_jobs, Args, Job, VI};
-use agents::any_learner::{Clusters, LearnerKind, LearnerParams};
+use agents::learners::{Clusters, LearnerKind, LearnerParams};
 use agents::experiment::RunTrace;
-use agents::grid::GridConfig;
+use agents::envs::GridConfig;
 use plotters::prelude::*;
 use serde_json::{json, Value};
 use std::path::Path;
@@ -290,7 +290,7 @@ fn summarise(args: &Args, m: f64, runs: &[Run]) -> Value {
     }
     json!({
         "experiment": "k-sweep: SC-Rmax learning K against SC-Rmax told the true, too small and too large K, Rmax and the oracle",
-        "environment": "grid 16x16, K* terrain types (the first K* of agents::grid::TERRAINS), 4 actions, 5 outcomes",
+        "environment": "grid 16x16, K* terrain types (the first K* of agents::envs::TERRAINS), 4 actions, 5 outcomes",
         "k_values": args.k_values,
         "arms": {
             "auto": "SC-Rmax with K learned (CRP mixture, sc_rmax_auto)",

@@ -1,0 +1,83 @@
+//! Farthest-first choice of initial cluster centres among states, from their counts. SC-Rmax
+//! seeds its EM restarts with it ([`crate::learners::ScRmax::restart`]) and the CRP clustering
+//! seeds its split proposals with it ([`crate::crp`]).
+
+use crate::model::CountTable;
+
+/// The law of `(s, a)` smoothed by a pseudo-count `alpha` per outcome: `(n_sao + alpha) / (n_sa + H alpha)`.
+pub fn smoothed_law(counts: &CountTable, s: usize, a: usize, alpha: f64) -> Vec<f64> {
+    let row = counts.row(s, a);
+    let z: f64 = row.iter().sum::<f64>() + alpha * row.len() as f64;
+    row.iter().map(|c| (c + alpha) / z).collect()
+}
+
+/// The total count of state `s`.
+pub fn state_total(counts: &CountTable, s: usize) -> f64 {
+    let per_state = counts.spec().n_actions * counts.spec().n_outcomes;
+    counts.as_slice()[s * per_state..(s + 1) * per_state]
+        .iter()
+        .sum()
+}
+
+/// Distance of two states: the mean L1 distance of their smoothed laws over the actions both
+/// have data for (0 when they share none).
+pub fn law_distance(counts: &CountTable, s: usize, t: usize, alpha: f64) -> f64 {
+    let na = counts.spec().n_actions;
+    let shared: Vec<usize> = (0..na)
+        .filter(|&a| counts.visits(s, a) > 0.0 && counts.visits(t, a) > 0.0)
+        .collect();
+    if shared.is_empty() {
+        return 0.0;
+    }
+    let total: f64 = shared
+        .iter()
+        .map(|&a| {
+            smoothed_law(counts, s, a, alpha)
+                .iter()
+                .zip(smoothed_law(counts, t, a, alpha))
+                .map(|(p, q)| (p - q).abs())
+                .sum::<f64>()
+        })
+        .sum();
+    total / shared.len() as f64
+}
+
+/// `k` centres among `candidates`: the first is the candidate with the most data, each next
+/// one the candidate farthest ([`law_distance`]) from every centre chosen so far. `None` with
+/// fewer than `k` candidates. Deterministic: ties go to the earliest candidate.
+pub fn farthest_first(
+    counts: &CountTable,
+    candidates: &[usize],
+    k: usize,
+    alpha: f64,
+) -> Option<Vec<usize>> {
+    if candidates.len() < k || candidates.is_empty() {
+        return None;
+    }
+    let data = |s: usize| state_total(counts, s);
+    let first =
+        candidates
+            .iter()
+            .copied()
+            .fold(candidates[0], |b, s| if data(s) > data(b) { s } else { b });
+    let mut centres = vec![first];
+    let mut nearest: Vec<f64> = candidates
+        .iter()
+        .map(|&s| law_distance(counts, s, first, alpha))
+        .collect();
+    while centres.len() < k {
+        let (i, _) = nearest
+            .iter()
+            .enumerate()
+            .fold(
+                (0, f64::NEG_INFINITY),
+                |b, (i, &d)| if d > b.1 { (i, d) } else { b },
+            );
+        let c = candidates[i];
+        centres.push(c);
+        for (d, &s) in nearest.iter_mut().zip(candidates) {
+            *d = d.min(law_distance(counts, s, c, alpha));
+        }
+    }
+    Some(centres)
+}

@@ -1,0 +1,16 @@
+//! State clustering: which states share a terrain type.
+//!
+//! [`CrpClustering`] is a Chinese-restaurant-process mixture of Dirichlet-multinomial types
+//! fitted by greedy MAP moves (the number of types is learned); [`farthest_first`] picks
+//! initial cluster centres from the counts for EM restarts and split proposals.
+
+mod crp;
+mod dirichlet_multinomial;
+mod farthest_first;
+mod pool;
+mod split_merge;
+
+pub use crp::{CrpClustering, CrpConfig, UNASSIGNED};
+pub use pool::StateCounts;
+pub use dirichlet_multinomial::{ln_gamma, ln_marginal};
+pub use farthest_first::{farthest_first, law_distance, smoothed_law, state_total};

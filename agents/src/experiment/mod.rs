@@ -1,0 +1,10 @@
+//! Measuring learners: the online loop of the paper's Fig. 3 ([`run_grid`]), model error and
+//! clustering agreement, and the summary statistics every benchmark reports.
+
+mod metrics;
+mod run;
+mod summary;
+
+pub use metrics::{adjusted_rand_index, mean_l1_error, next_state_l1};
+pub use run::{run_grid, settle, RunConfig, RunTrace, TypeStability};
+pub use summary::{percentile, percentile_index};

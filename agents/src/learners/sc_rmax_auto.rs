@@ -1,0 +1,262 @@
+//! SC-Rmax with the number of types learned: Rmax over a relocation action model whose state
+//! types come from the CRP mixture of [`crate::crp`] (the paper's future work, "parameter-less
+//! state clustering"). Types are born when a state's data fits no existing type and die when
+//! their last state leaves.
+//!
+//! ## Each update
+//! 1. Re-pool every type from the counts under the current assignment (`O(S A H)`).
+//! 2. Reassign the states whose counts changed since the last update (greedy MAP move).
+//! 3. Every `split_merge_every` updates: merge pass, then split pass.
+//! 4. Every `full_sweep_every` updates, and after any merge or split: reassign every state
+//!    (this also refreshes every state's confidence against the types as they are now).
+//! 5. Rebuild `P(o | s, a)` and the known-ness from the clustering as it is now, and re-plan.
+//!
+//! Step 5 rebuilds both tables from scratch, so nothing sized or indexed by `K` survives an
+//! update: a type that was born, merged or deleted is never read through a stale index.
+//!
+//! ## Model and known-ness
+//! - A state with type `k`: `P(o | s, a) = (beta + N_kao) / (H beta + N_ka)` (the type's
+//!   posterior mean). A state without data: the CRP prior predictive mixture.
+//! - `c_sa = [conf_s >= tau] [N_{z_s a} >= m]`: the state's type is identified (the
+//!   likelihood-only posterior of its type, against every other type and a new one, is at
+//!   least `tau`) and that type's action model has `m` samples, the same `m` as Rmax and
+//!   SC-Rmax. A state alone in its type is known exactly when Rmax would know it.
+
+//!
+//! ## Hyperparameters (defaults chosen on principle, not tuned; `fig3 --k-sweep` measures them)
+//! - `alpha = 1`, `beta = 0.5`: see [`CrpConfig`]. Both enter a decision as a constant against
+//!   log-likelihood ratios that grow with the samples of a state, so they govern only states
+//!   with a handful of samples, and those are not known until their type is identified anyway.
+//! - `tau = 0.95` on the posterior of the state's own type (SC-Rmax thresholds an entropy
+//!   instead, whose meaning changes with `K`; a probability does not).
+//! - Full sweep every 20 updates: confidences of states whose data did not change go stale
+//!   only by how much their types moved in 20 samples; the sweep costs `O(S K (A + nnz))`
+//!   log-Gamma calls, about a planning update on the 2048-state space.
+//! - Split/merge every 100 updates: SC-Rmax's restart period, so both learners get the same
+//!   chance to leave a local optimum.
+
+use crate::model::CountTable;
+use crate::clustering::{CrpClustering, CrpConfig, UNASSIGNED};
+use crate::model::RamError;
+use crate::learners::{Learner, UpdateStats};
+use crate::planning::Planner;
+use crate::planning::ValueIteration;
+use crate::model::EnvSpec;
+use crate::model::Transition;
+use serde::{Deserialize, Serialize};
+
+/// Hyperparameters of SC-Rmax with learned `K`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ScRmaxAutoConfig {
+    /// Known-ness threshold on pooled type-action counts.
+    pub m: f64,
+    /// The CRP mixture's `alpha` and `beta`.
+    pub crp: CrpConfig,
+    /// Membership threshold `tau` on `conf_s`.
+    pub membership_threshold: f64,
+    /// Reassign every state every this many updates (the others reassign changed states only).
+    pub full_sweep_every: usize,
+    /// Try merges and splits every this many updates.
+    pub split_merge_every: usize,
+    /// Planning stopping rule.
+    pub vi: ValueIteration,
+}
+
+impl ScRmaxAutoConfig {
+    /// Defaults for threshold `m`: the CRP defaults of [`CrpConfig`], `tau = 0.95`, a full
+    /// sweep every 20 updates and a split/merge test every 100 (SC-Rmax's restart period).
+    pub fn new(m: f64) -> Self {
+        ScRmaxAutoConfig {
+            m,
+            crp: CrpConfig::default(),
+            membership_threshold: 0.95,
+            full_sweep_every: 20,
+            split_merge_every: 100,
+            vi: ValueIteration::default(),
+        }
+    }
+}
+
+/// The SC-Rmax learner with a CRP prior over the types.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScRmaxAuto {
+    cfg: ScRmaxAutoConfig,
+    counts: CountTable,
+    clustering: CrpClustering,
+    /// States whose counts changed since the last update.
+    changed: Vec<bool>,
+    /// `c_sa`, `S x A`.
+    known: Vec<f64>,
+    /// `P(o | s, a)`, `S x A x H`.
+    probs: Vec<f64>,
+    updates: usize,
+    planner: Planner,
+}
+
+impl ScRmaxAuto {
+    /// A fresh learner: no types until the first data.
+    pub fn new(env: &EnvSpec, cfg: ScRmaxAutoConfig) -> Result<Self, RamError> {
+        let valid = cfg.crp.concentration > 0.0
+            && cfg.crp.prior_strength > 0.0
+            && cfg.m.is_finite()
+            && (0.0..=1.0).contains(&cfg.membership_threshold)
+            && cfg.full_sweep_every > 0
+            && cfg.split_merge_every > 0;
+        if !valid {
+            return Err(RamError::InvalidModel(format!(
+                "SC-Rmax (auto K) needs alpha > 0, beta > 0, a finite m, 0 <= tau <= 1 and positive periods (got {cfg:?})"
+            )));
+        }
+        let spec = *env.ram.spec();
+        Ok(ScRmaxAuto {
+            cfg,
+            counts: CountTable::new(spec),
+            clustering: CrpClustering::new(spec, cfg.crp),
+            changed: vec![false; spec.n_states],
+            known: vec![0.0; spec.n_states * spec.n_actions],
+            probs: vec![
+                1.0 / spec.n_outcomes as f64;
+                spec.n_states * spec.n_actions * spec.n_outcomes
+            ],
+            updates: 0,
+            planner: Planner::new(env, cfg.vi),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ScRmaxAutoConfig {
+        &self.cfg
+    }
+
+    /// The clustering behind the model.
+    pub fn clustering(&self) -> &CrpClustering {
+        &self.clustering
+    }
+
+    /// Steps 1-4 of the module docs; returns the number of reassignment passes run.
+    fn recluster(&mut self) -> usize {
+        self.clustering.repool(&self.counts);
+        let changed: Vec<usize> = (0..self.changed.len())
+            .filter(|&s| self.changed[s])
+            .collect();
+        self.changed.fill(false);
+        self.clustering.sweep(&self.counts, &changed);
+        let mut passes = 1;
+        let mut full = self.updates.is_multiple_of(self.cfg.full_sweep_every);
+        if self.updates.is_multiple_of(self.cfg.split_merge_every) {
+            let moves = self.clustering.merge_pass() + self.clustering.split_pass(&self.counts);
+            full |= moves > 0;
+        }
+        if full {
+            self.clustering.full_sweep(&self.counts);
+            passes += 1;
+        }
+        passes
+    }
+
+    /// Step 5: `P(o | s, a)` and `c_sa` for every pair, from the clustering as it is now.
+    fn refresh_model(&mut self) {
+        let spec = *self.counts.spec();
+        let (na, h) = (spec.n_actions, spec.n_outcomes);
+        let mut prior = vec![0.0; na * h];
+        for (a, row) in prior.chunks_mut(h).enumerate() {
+            self.clustering.prior_law(a, row);
+        }
+        let mut laws = vec![0.0; self.clustering.n_types() * na * h];
+        for (ka, row) in laws.chunks_mut(h).enumerate() {
+            self.clustering.type_law(ka / na, ka % na, row);
+        }
+        let tau = self.cfg.membership_threshold;
+        for (s, &z) in self.clustering.assignment().iter().enumerate() {
+            let p = &mut self.probs[s * na * h..(s + 1) * na * h];
+            if z == UNASSIGNED {
+                p.copy_from_slice(&prior);
+                self.known[s * na..(s + 1) * na].fill(0.0);
+                continue;
+            }
+            let k = z as usize;
+            p.copy_from_slice(&laws[k * na * h..(k + 1) * na * h]);
+            let confident = self.clustering.confidence(s) >= tau;
+            for a in 0..na {
+                let known = confident && self.clustering.type_visits(k, a) >= self.cfg.m;
+                self.known[s * na + a] = if known { 1.0 } else { 0.0 };
+            }
+        }
+    }
+
+    fn mark_changed(&mut self, counts: &CountTable) {
+        let per_state = counts.spec().n_actions * counts.spec().n_outcomes;
+        for (s, row) in counts.as_slice().chunks(per_state).enumerate() {
+            if row.iter().any(|&c| c > 0.0) {
+                self.changed[s] = true;
+            }
+        }
+    }
+}
+
+impl Learner for ScRmaxAuto {
+    fn name(&self) -> &'static str {
+        "sc_rmax_auto"
+    }
+
+    fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
+        self.counts.observe(t, weight)?;
+        self.changed[t.state as usize] = true;
+        Ok(())
+    }
+
+    fn observe_counts(&mut self, counts: &CountTable, weight: f64) -> Result<(), RamError> {
+        self.counts.add_weighted(counts, weight)?;
+        self.mark_changed(counts);
+        Ok(())
+    }
+
+    fn replace_counts(&mut self, counts: CountTable) -> Result<(), RamError> {
+        self.counts.spec().check_same(counts.spec())?;
+        self.counts = counts;
+        self.changed.fill(true);
+        Ok(())
+    }
+
+    fn counts(&self) -> &CountTable {
+        &self.counts
+    }
+
+    fn update(&mut self) -> UpdateStats {
+        self.updates += 1;
+        let em_sweeps = self.recluster();
+        self.refresh_model();
+        UpdateStats::after(em_sweeps, self.planner.replan(&self.probs, &self.known))
+    }
+
+    fn planner(&self) -> &Planner {
+        &self.planner
+    }
+
+    fn known_pairs(&self) -> &[f64] {
+        &self.known
+    }
+
+    /// A state without data gets the largest type (the CRP's most likely table for it), or 0
+    /// before any data.
+    fn types(&self) -> Vec<u32> {
+        let sizes = self.clustering.sizes();
+        let largest = (0..sizes.len()).fold(0, |b, k| if sizes[k] > sizes[b] { k } else { b });
+        self.clustering
+            .assignment()
+            .iter()
+            .map(|&z| if z == UNASSIGNED { largest as u32 } else { z })
+            .collect()
+    }
+
+    /// `K`, or 1 before any data (every state then shares the prior).
+    fn n_types(&self) -> usize {
+        self.clustering.n_types().max(1)
+    }
+
+    fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]) {
+        let h = self.counts.spec().n_outcomes;
+        let i = (s * self.counts.spec().n_actions + a) * h;
+        out.copy_from_slice(&self.probs[i..i + h]);
+    }
+}

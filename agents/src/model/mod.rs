@@ -1,0 +1,21 @@
+//! The relocation action model and what is counted on it.
+//!
+//! `P(s' | s, a) = sum over o with eta(s, o) = s' of sum_k beta_sk T_k(a)[o]` (Leffler et al.
+//! 2007): [`Ram`] holds `eta` and `zeta`, [`CountTable`] the sufficient statistics
+//! `n[s][a][o]`, [`Transition`] one observed `(s, a, o, r)`, [`Task`] and [`EnvSpec`] the
+//! rewards and the spec whose fingerprint is the environment hash on the wire, and
+//! [`SimToReal`] the rule that merges simulated and real counts.
+
+mod counts;
+mod error;
+mod ram;
+mod sim_to_real;
+mod task;
+mod transition;
+
+pub use counts::{check_weight, CountTable};
+pub use error::RamError;
+pub use ram::{ActionId, OutcomeId, Ram, RamSpec, StateId};
+pub use sim_to_real::SimToReal;
+pub use task::{EnvSpec, Task};
+pub use transition::Transition;

@@ -1,0 +1,194 @@
+//! Value iteration over a relocation action model, with the soft Rmax backup.
+//!
+//! For a learned outcome law `P(o | s, a)` and a known-ness `c_sa` in `[0, 1]`:
+//!
+//! ```text
+//! Q(s, a) = c_sa * sum_o P(o | s, a) [ r(eta(s, o)) + gamma * V(eta(s, o)) ]
+//!         + (1 - c_sa) * R_max / (1 - gamma)
+//! V(s)    = max_a Q(s, a),        V(s) = 0 for terminal s
+//! ```
+//!
+//! `c_sa = 1` everywhere is exact planning on the given model; `c_sa` in `{0, 1}` is Rmax.
+//! Sweeps are Gauss-Seidel (in place, states in index order) and warm-start from the caller's
+//! values; they stop when the largest change of a sweep falls below `tolerance`.
+
+use crate::model::{ActionId, Ram, RamSpec};
+use crate::model::Task;
+use serde::{Deserialize, Serialize};
+
+/// Stopping rule of value iteration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ValueIteration {
+    /// Stop when `max_s |V_new(s) - V_old(s)| < tolerance`.
+    pub tolerance: f64,
+    /// Never run more sweeps than this.
+    pub max_sweeps: usize,
+}
+
+impl Default for ValueIteration {
+    /// `1e-6` and 10,000 sweeps: tight enough that policies are exact on the benchmarks.
+    fn default() -> Self {
+        ValueIteration {
+            tolerance: 1e-6,
+            max_sweeps: 10_000,
+        }
+    }
+}
+
+/// The backup structure of one environment, precomputed once: for every `(s, o)` the target
+/// state `eta(s, o)`, the reward `r(eta(s, o))` and the continuation `gamma` (0 into a
+/// terminal state).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Backup {
+    spec: RamSpec,
+    target: Vec<u32>,
+    reward: Vec<f64>,
+    continuation: Vec<f64>,
+    terminal: Vec<bool>,
+    optimistic: f64,
+}
+
+/// The result of a planning call.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlanStats {
+    /// Sweeps run.
+    pub sweeps: usize,
+    /// The last sweep's largest value change.
+    pub residual: f64,
+}
+
+impl Backup {
+    /// Precomputes the tables for `ram` under `task` (validated by [`crate::EnvSpec::new`]).
+    pub fn new(ram: &Ram, task: &Task) -> Self {
+        let spec = *ram.spec();
+        let h = spec.n_outcomes;
+        let mut target = Vec::with_capacity(spec.n_states * h);
+        let mut reward = Vec::with_capacity(spec.n_states * h);
+        let mut continuation = Vec::with_capacity(spec.n_states * h);
+        for s in 0..spec.n_states {
+            for o in 0..h {
+                let t = ram.eta_unchecked(s, o);
+                target.push(t as u32);
+                reward.push(task.reward(t));
+                continuation.push(if task.terminal[t] { 0.0 } else { task.gamma });
+            }
+        }
+        Backup {
+            spec,
+            target,
+            reward,
+            continuation,
+            terminal: task.terminal.clone(),
+            optimistic: task.r_max() / (1.0 - task.gamma),
+        }
+    }
+
+    /// The sizes.
+    pub fn spec(&self) -> &RamSpec {
+        &self.spec
+    }
+
+    /// The Rmax value `R_max / (1 - gamma)` of an unknown pair.
+    pub fn optimistic_value(&self) -> f64 {
+        self.optimistic
+    }
+
+    /// `Q(s, a)` of the module docs, for a probability row `p = P(. | s, a)`.
+    #[inline]
+    pub fn q(&self, s: usize, p: &[f64], known: f64, values: &[f64]) -> f64 {
+        let base = s * self.spec.n_outcomes;
+        let mut e = 0.0;
+        for (o, &po) in p.iter().enumerate() {
+            let i = base + o;
+            e += po * (self.reward[i] + self.continuation[i] * values[self.target[i] as usize]);
+        }
+        known * e + (1.0 - known) * self.optimistic
+    }
+
+    /// Runs value iteration in place. `probs` is the `S x A x H` outcome law, `known` the
+    /// `S x A` known-ness (`None`: fully known). Writes `values` and the greedy `policy`
+    /// (ties go to the lowest action index, so results are deterministic).
+    pub fn solve(
+        &self,
+        vi: &ValueIteration,
+        probs: &[f64],
+        known: Option<&[f64]>,
+        values: &mut [f64],
+        policy: &mut [ActionId],
+    ) -> PlanStats {
+        let (na, h) = (self.spec.n_actions, self.spec.n_outcomes);
+        let mut stats = PlanStats {
+            sweeps: 0,
+            residual: 0.0,
+        };
+        while stats.sweeps < vi.max_sweeps {
+            stats.sweeps += 1;
+            let mut residual: f64 = 0.0;
+            for s in 0..self.spec.n_states {
+                if self.terminal[s] {
+                    values[s] = 0.0;
+                    continue;
+                }
+                let (v, _) = self.best(s, na, h, probs, known, values);
+                residual = residual.max((v - values[s]).abs());
+                values[s] = v;
+            }
+            stats.residual = residual;
+            if residual < vi.tolerance {
+                break;
+            }
+        }
+        for (s, a) in policy.iter_mut().enumerate() {
+            *a = if self.terminal[s] {
+                0
+            } else {
+                self.best(s, na, h, probs, known, values).1
+            };
+        }
+        stats
+    }
+
+    fn best(
+        &self,
+        s: usize,
+        na: usize,
+        h: usize,
+        probs: &[f64],
+        known: Option<&[f64]>,
+        values: &[f64],
+    ) -> (f64, ActionId) {
+        let mut best = (f64::NEG_INFINITY, 0);
+        for a in 0..na {
+            let sa = s * na + a;
+            let c = known.map_or(1.0, |k| k[sa]);
+            let q = self.q(s, &probs[sa * h..(sa + 1) * h], c, values);
+            if q > best.0 {
+                best = (q, a as ActionId);
+            }
+        }
+        best
+    }
+
+    /// Exact evaluation of a fixed `policy` on the model `probs` (fully known), to `vi`'s
+    /// tolerance: `V(s) = sum_o P(o | s, pi(s)) [r + gamma V(eta(s, o))]`.
+    pub fn evaluate(&self, vi: &ValueIteration, probs: &[f64], policy: &[ActionId]) -> Vec<f64> {
+        let (na, h) = (self.spec.n_actions, self.spec.n_outcomes);
+        let mut values = vec![0.0; self.spec.n_states];
+        for _ in 0..vi.max_sweeps {
+            let mut residual: f64 = 0.0;
+            for s in 0..self.spec.n_states {
+                if self.terminal[s] {
+                    continue;
+                }
+                let sa = s * na + policy[s] as usize;
+                let v = self.q(s, &probs[sa * h..(sa + 1) * h], 1.0, &values);
+                residual = residual.max((v - values[s]).abs());
+                values[s] = v;
+            }
+            if residual < vi.tolerance {
+                break;
+            }
+        }
+        values
+    }
+}

@@ -1,0 +1,25 @@
+//! The stop signal every long-running node and tool obeys.
+
+use std::time::Duration;
+
+/// Waits for SIGINT, SIGTERM or the duration (seconds; `None` waits for a signal only).
+pub async fn wait_for_stop(duration: Option<f64>) {
+    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::error!("cannot listen for SIGTERM: {e}");
+            return;
+        }
+    };
+    let timer = async {
+        match duration {
+            Some(s) => tokio::time::sleep(Duration::from_secs_f64(s.max(0.0))).await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT: stopping"),
+        _ = term.recv() => tracing::info!("SIGTERM: stopping"),
+        _ = timer => tracing::info!("duration elapsed: stopping"),
+    }
+}
