@@ -57,7 +57,12 @@ mod tests {
 
     #[test]
     fn streams_differ_by_index_and_kind() {
-        let seeds = [stream_seed(0, 0, 0), stream_seed(0, 1, 0), stream_seed(0, 0, 1), stream_seed(1, 0, 0)];
+        let seeds = [
+            stream_seed(0, 0, 0),
+            stream_seed(0, 1, 0),
+            stream_seed(0, 0, 1),
+            stream_seed(1, 0, 0),
+        ];
         for i in 0..seeds.len() {
             for j in i + 1..seeds.len() {
                 assert_ne!(seeds[i], seeds[j]);

@@ -5,17 +5,17 @@ mod common;
 
 use common::short_run;
 
-use agents::learners::{AnyLearner, Clusters, LearnerKind, LearnerParams};
 use agents::clustering::{CrpClustering, CrpConfig, UNASSIGNED};
+use agents::envs::categorical;
+use agents::envs::Environment;
+use agents::envs::PlantedModel;
 use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::adjusted_rand_index;
-use agents::planning::ValueIteration;
-use agents::envs::categorical;
-use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
-use agents::envs::PlantedModel;
-use agents::envs::Environment;
 use agents::learners::Learner;
+use agents::learners::{AnyLearner, Clusters, LearnerKind, LearnerParams};
+use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
 use agents::model::{CountTable, RamSpec, Transition};
+use agents::planning::ValueIteration;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -4,16 +4,16 @@ mod common;
 
 use common::short_run;
 
-use agents::learners::{AnyLearner, LearnerKind, LearnerParams};
+use agents::envs::Environment;
+use agents::envs::PlantedModel;
 use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::adjusted_rand_index;
-use agents::planning::{Backup, ValueIteration};
-use agents::learners::Rmax;
-use agents::learners::{ScRmax, ScRmaxConfig};
-use agents::envs::PlantedModel;
-use agents::envs::Environment;
 use agents::learners::Learner;
+use agents::learners::Rmax;
+use agents::learners::{AnyLearner, LearnerKind, LearnerParams};
+use agents::learners::{ScRmax, ScRmaxConfig};
 use agents::model::{EnvSpec, Ram, RamSpec, Task, Transition};
+use agents::planning::{Backup, ValueIteration};
 
 /// A 3-state chain 0 -> 1 -> 2 (terminal goal, reward 1). Action 0 "go": outcome 1 moves on;
 /// action 1 "wait": outcome 0 stays.

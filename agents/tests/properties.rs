@@ -1,9 +1,9 @@
 //! Property tests over the large input spaces: the RAM tables, the gait, counts, clustering scores.
 
-use agents::envs::snake::{GaitParams, MotionPrimitive, duty_cycle, duty_cycles};
+use agents::envs::snake::{duty_cycle, duty_cycles, GaitParams, MotionPrimitive};
+use agents::envs::Environment;
 use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::adjusted_rand_index;
-use agents::envs::Environment;
 use agents::model::{CountTable, RamSpec, Transition};
 use proptest::prelude::*;
 

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Cross-builds robot-bridge for the Raspberry Pi (aarch64, 64-bit Raspberry Pi OS) with the
-# `rpi` feature, checks that no plotting/progress crate reached it, and smoke-tests the
-# aarch64 binary under qemu-user against a learner on loopback (virtual robot: the Pi's
-# GPIO cannot be emulated). Installs the cross C compiler and qemu if missing.
+# Cross-builds robot-bridge for the Raspberry Pi (aarch64, 64-bit Raspberry Pi OS) as it ships
+# (`--no-default-features --features rpi`), checks that no physics, plotting or progress crate
+# reached it, reports its size and build time, and smoke-tests an aarch64 build with the
+# virtual robot added (`--features rpi,virtual`: the Pi's GPIO cannot be emulated) under
+# qemu-user against a learner on loopback. Installs the cross C compiler and qemu if missing.
 # Usage: deploy/pi/cross-check.sh   (from anywhere; CI calls it from .ci/run)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -18,18 +19,26 @@ export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
 export CC_aarch64_unknown_linux_gnu=aarch64-linux-gnu-gcc
 export AR_aarch64_unknown_linux_gnu=aarch64-linux-gnu-ar
 
-echo "== dependency check: no plotting or progress crates in the Pi build"
-if cargo tree -p robot_bridge --target "$TARGET" --features rpi -e normal --prefix none \
-    | grep -E '^(plotters|indicatif|criterion) '; then
-  echo "FAIL: the Pi build pulls a plotting/progress crate" >&2
+PI_FEATURES=(--no-default-features --features rpi)
+echo "== dependency check: no physics, plotting or progress crates in the Pi build"
+if cargo tree -p robot_bridge --target "$TARGET" "${PI_FEATURES[@]}" -e normal --prefix none \
+    | grep -E '^(rapier2d|plotters|indicatif) '; then
+  echo "FAIL: the Pi build pulls a physics, plotting or progress crate" >&2
   exit 1
 fi
 
-echo "== cross-build"
-cargo build --release -p robot_bridge --target "$TARGET" --features rpi --bin robot-bridge
+is_aarch64() { [ "$(od -An -tx2 -j18 -N2 "$1" | tr -d ' ')" = "00b7" ]; }  # ELF e_machine
+echo "== cross-build (the Pi's binary)"
+START=$(date +%s)
+cargo build --release -p robot_bridge --target "$TARGET" "${PI_FEATURES[@]}" --bin robot-bridge
 BIN="target/$TARGET/release/robot-bridge"
-# ELF e_machine (offset 18) of aarch64 is 0xb7.
-[ "$(od -An -tx2 -j18 -N2 "$BIN" | tr -d ' ')" = "00b7" ] || { echo "FAIL: $BIN is not an aarch64 binary" >&2; exit 1; }
+is_aarch64 "$BIN" || { echo "FAIL: $BIN is not an aarch64 binary" >&2; exit 1; }
+echo "pi binary: $(stat -c %s "$BIN") bytes, built in $(( $(date +%s) - START )) s"
+
+echo "== cross-build with the virtual robot, for the qemu smoke test"
+# (same target dir: the dependencies are shared; this binary replaces the Pi one, measured above)
+cargo build --release -p robot_bridge --target "$TARGET" --features rpi,virtual --bin robot-bridge
+is_aarch64 "$BIN" || { echo "FAIL: $BIN is not an aarch64 binary" >&2; exit 1; }
 
 echo "== smoke test under qemu-aarch64 against a learner on loopback"
 cargo build --release -p learner -p sim --bin learner --bin sim-worker

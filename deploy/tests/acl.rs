@@ -6,14 +6,12 @@
 mod common;
 
 use common::acl::{
-    count_received, forged_policy, fresh_dir, instantiate, put_forged_batch,
-    start_learner_and_worker, start_router, stop_and_check_the_learner, wait_worker_version,
-    worker_versions, Credentials,
+    count_received, forged_policy, instantiate, put_controls, put_forged_batch,
+    start_learner_and_worker, stop_and_check_the_learner, worker_versions, Lab,
 };
 use common::Cluster;
-use deploy::children::free_port;
-use keyexprs::{EStop, FleetKeys, SCHEMA_VERSION, Source};
 use keyexprs::runtime::{Mode, ZenohArgs};
+use keyexprs::{EStop, FleetKeys, Source, SCHEMA_VERSION};
 use std::time::Duration;
 
 const FLEET: &str = "acl";
@@ -32,17 +30,9 @@ async fn session_as(endpoint: &str, user: &str, password: &str) -> zenoh::Result
 
 #[tokio::test(flavor = "multi_thread")]
 async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
-    let creds = Credentials::generate();
-    let port = free_port().unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let dir = fresh_dir("acl");
-    let users = creds.write_dictionary(&dir);
-    let router_cfg = dir.join("router.json5");
-    instantiate(
-        "acl/router.json5",
-        &[("USERS_FILE", &users.display().to_string())],
-        &router_cfg,
-    );
+    let rig = Lab::new("tcp", "acl");
+    let (creds, port) = (&rig.creds, rig.port);
+    let (endpoint, dir) = (rig.endpoint.clone(), rig.dir.clone());
     for role in ["learner", "sim"] {
         instantiate(
             "acl/client.json5",
@@ -54,7 +44,7 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
             &dir.join(format!("{role}.json5")),
         );
     }
-    let _router = start_router(&router_cfg, &endpoint, port, &dir);
+    let _router = rig.start_router("acl/router.json5", &[]);
 
     let watcher = session_as(&endpoint, "watcher", creds.password("watcher"))
         .await
@@ -130,16 +120,10 @@ async fn the_acl_keeps_unauthorised_puts_from_workers_and_the_learner() {
     );
 
     // Controls: the same payloads from the roles that may put them do arrive.
-    put_forged_batch(&sim, FLEET, Source::Sim, "control").await;
     let learner_user = session_as(&endpoint, "learner", creds.password("learner"))
         .await
         .unwrap();
-    let allowed = 2_000_000_000;
-    learner_user
-        .put(keys.policy(), forged_policy(FLEET, allowed))
-        .await
-        .unwrap();
-    wait_worker_version(&c, "w0", allowed, Duration::from_secs(10)).await;
+    put_controls(&c, &sim, &learner_user).await;
     let versions = worker_versions(&c, "w0");
     assert!(
         !versions.contains(&forbidden) && !versions.contains(&(forbidden + 1)),

@@ -8,14 +8,12 @@
 mod common;
 
 use common::acl::{
-    count_received, forged_policy, fresh_dir, instantiate, put_forged_batch,
-    start_learner_and_worker, start_router, stop_and_check_the_learner, wait_worker_version,
-    worker_versions, Credentials,
+    count_received, forged_policy, instantiate, put_controls, put_forged_batch,
+    start_learner_and_worker, stop_and_check_the_learner, worker_versions, Lab, ALLOWED_VERSION,
 };
 use common::Cluster;
-use deploy::children::free_port;
-use keyexprs::{FleetKeys, Policy, Source, decode};
 use keyexprs::runtime::ZenohArgs;
+use keyexprs::{decode, FleetKeys, Policy, Source};
 use rcgen::{
     BasicConstraints, CertificateParams, CertifiedIssuer, DistinguishedName, DnType,
     ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose,
@@ -187,10 +185,9 @@ fn the_tls_router_enforces_the_tcp_routers_list() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
-    let creds = Credentials::generate();
-    let port = free_port().unwrap();
-    let endpoint = format!("tls/127.0.0.1:{port}");
-    let dir = fresh_dir("acl-tls");
+    let rig = Lab::new("tls", "acl-tls");
+    let (creds, port) = (&rig.creds, rig.port);
+    let (endpoint, dir) = (rig.endpoint.clone(), rig.dir.clone());
 
     let (lab, ca) = Authority::new("lab-ca", &dir);
     let (rogue, _) = Authority::new("rogue-ca", &dir);
@@ -212,19 +209,14 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
         client_config(&dir, name, port, user(role), &ca, cert(role))
     };
 
-    let users = creds.write_dictionary(&dir);
-    let router_cfg = dir.join("router-tls.json5");
-    instantiate(
+    let _router = rig.start_router(
         "acl/router-tls.json5",
         &[
-            ("USERS_FILE", &users.display().to_string()),
             ("CA_FILE", &ca.display().to_string()),
             ("ROUTER_CERT_FILE", &router_cert.cert.display().to_string()),
             ("ROUTER_KEY_FILE", &router_cert.key.display().to_string()),
         ],
-        &router_cfg,
     );
-    let _router = start_router(&router_cfg, &endpoint, port, &dir);
 
     // (a) Real nodes and a watcher, each through its own TLS client config: sim transitions
     // reach the learner, whose policies reach the watcher through policy/latest.
@@ -312,15 +304,9 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     }
 
     // Controls: the same payloads from sessions whose certificate and user name the role.
-    put_forged_batch(&sim, FLEET, Source::Sim, "control").await;
-    let allowed = 2_000_000_000;
-    learner_user
-        .put(keys.policy(), forged_policy(FLEET, allowed))
-        .await
-        .unwrap();
-    wait_worker_version(&c, "w0", allowed, Duration::from_secs(10)).await;
+    put_controls(&c, &sim, &learner_user).await;
     let handed = policy_versions(&sim_sub, Duration::from_millis(300)).await;
-    assert!(handed.contains(&allowed), "{handed:?}");
+    assert!(handed.contains(&ALLOWED_VERSION), "{handed:?}");
     let versions = worker_versions(&c, "w0");
     assert!(
         !(forbidden..=forbidden + 2).any(|v| versions.contains(&v) || handed.contains(&v)),

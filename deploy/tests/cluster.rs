@@ -2,14 +2,14 @@
 //! processes on 127.0.0.1, a router session in the test, bounded waits, children killed on
 //! drop (also when an assertion fails).
 
+use agents::envs::Environment;
 use agents::envs::{GridConfig, GridWorld};
 use agents::planning::{Backup, ValueIteration};
-use agents::envs::Environment;
 mod common;
 
 use common::Cluster;
-use deploy::children::{free_port, ChildProc};
-use keyexprs::{Ack, LearnerStats, Policy, Role, decode};
+use keyexprs::runtime::{free_port, ChildProc};
+use keyexprs::{decode, Ack, LearnerStats, Policy, Role};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -37,7 +37,7 @@ fn relative_policy_gap(policy: &Policy) -> f64 {
     let vi = ValueIteration::default();
     let n = spec.ram.spec().n_states;
     let (mut v_star, mut pi_star) = (vec![0.0; n], vec![0; n]);
-    backup.plan(&vi, grid.true_probs(), None, &mut v_star, &mut pi_star);
+    backup.solve(&vi, grid.true_probs(), None, &mut v_star, &mut pi_star);
     let v_pi = backup.evaluate(&vi, grid.true_probs(), &policy.actions);
     let start = spec.task.start as usize;
     (v_star[start] - v_pi[start]) / v_star[start]

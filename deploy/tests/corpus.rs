@@ -4,8 +4,8 @@
 //! hostile payload is refused with the right kind and leaves the counts untouched.
 
 use agents::model::Transition;
-use deploy::flood::Hostile;
-use keyexprs::{PackedTransitions, SCHEMA_VERSION, Source, TransitionBatch, encode};
+use deploy::faults::Hostile;
+use keyexprs::{encode, PackedTransitions, Source, TransitionBatch, SCHEMA_VERSION};
 use learner::{IngestConfig, Ingestor, Reject};
 use proptest::prelude::*;
 use std::borrow::Cow;

@@ -4,8 +4,8 @@
 //! acknowledged data lost, nothing counted twice, no journaled real transition lost, no
 //! learner panic and every fault recovered. (`deploy/faults/run.sh SECONDS` runs it longer.)
 
-use deploy::children::ChildProc;
 use deploy::faults::Fault;
+use keyexprs::runtime::ChildProc;
 use std::path::Path;
 use std::time::Duration;
 

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{snakectl, Cluster};
-use deploy::children::ChildProc;
+use keyexprs::runtime::ChildProc;
 use keyexprs::Role;
 use learner::Checkpoint;
 use std::path::Path;
@@ -41,12 +41,8 @@ async fn a_replayed_recording_reproduces_the_recorded_counts_exactly() {
     c.wait_alive(Role::Watcher, "rec2", Duration::from_secs(10))
         .await;
     let live_ckpt = c.path("live.ckpt");
-    let mut learner = c.learner("learner", &["--checkpoint", &live_ckpt]);
-    c.wait_alive(Role::Learner, "learner", Duration::from_secs(10))
-        .await;
-    let mut w0 = c.worker("w0", 0, "1000", &[]);
-    let mut w1 = c.worker("w1", 1, "1000", &[]);
-    c.wait_policy(Duration::from_secs(30), |p| p.sim_transitions > 8000)
+    let (mut learner, mut w0, mut w1) = c
+        .learning(&["--checkpoint", &live_ckpt], "1000", 8000)
         .await;
     rec2.kill(); // a recorder crash mid-run
     let _ = c.summary(&mut w0);

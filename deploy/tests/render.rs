@@ -4,13 +4,13 @@
 
 mod common;
 
-use common::Cluster;
-use deploy::children::ChildProc;
-use deploy::render::learned_cells;
-use keyexprs::{Policy, Role};
 use agents::envs::snake::SnakeGrid;
-use sim::render::{agreement, parse_cells_csv};
+use common::Cluster;
+use deploy::cmd::learned_cells;
+use keyexprs::runtime::ChildProc;
+use keyexprs::{Policy, Role};
 use sim::config::SimConfig;
+use sim::render::{agreement, parse_cells_csv};
 use sim::terrain::Terrain;
 use std::time::{Duration, Instant};
 

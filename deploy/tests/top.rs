@@ -13,12 +13,8 @@ use std::time::Duration;
 async fn top_shows_every_node_and_the_learner_writes_its_curve() {
     let c = Cluster::new("top").await;
     let curve = c.dir.join("curve");
-    let mut learner = c.learner("learner", &["--curve", &curve.display().to_string()]);
-    c.wait_alive(Role::Learner, "learner", Duration::from_secs(10))
-        .await;
-    let mut w0 = c.worker("w0", 0, "2000", &[]);
-    let mut w1 = c.worker("w1", 1, "2000", &[]);
-    c.wait_policy(Duration::from_secs(30), |p| p.sim_transitions > 20_000)
+    let (mut learner, mut w0, mut w1) = c
+        .learning(&["--curve", &curve.display().to_string()], "2000", 20_000)
         .await;
     let key = c.keys.transitions(Source::Sim, "garbage").unwrap();
     for bad in [&b"\x01\x02"[..], b"", b"\x01not a batch"] {

@@ -87,11 +87,28 @@ impl BatchStamp {
     }
 }
 
+impl TransitionBatch<'_> {
+    /// This batch with every borrowed field copied, to keep it past what it borrows from.
+    pub fn into_owned(self) -> TransitionBatch<'static> {
+        TransitionBatch {
+            fleet: Cow::Owned(self.fleet.into_owned()),
+            worker_id: Cow::Owned(self.worker_id.into_owned()),
+            transitions: self.transitions.into_owned(),
+            ..self
+        }
+    }
+}
+
 /// Transitions packed [`TRANSITION_BYTES`] bytes each; borrowed when decoded.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct PackedTransitions<'a>(Cow<'a, [u8]>);
 
 impl<'a> PackedTransitions<'a> {
+    /// These transitions, copied if borrowed.
+    pub fn into_owned(self) -> PackedTransitions<'static> {
+        PackedTransitions(Cow::Owned(self.0.into_owned()))
+    }
+
     /// An empty, owned buffer with room for `n` transitions.
     pub fn with_capacity(n: usize) -> PackedTransitions<'static> {
         PackedTransitions(Cow::Owned(Vec::with_capacity(n * TRANSITION_BYTES)))

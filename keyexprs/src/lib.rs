@@ -30,7 +30,10 @@ pub use keys::{
     check_segment, BadName, FleetKeys, Role, Source, FORMAT_JSON, FORMAT_PARAM, KEY_VERSION, ROOT,
 };
 pub use policy::{Policy, PolicyGate, PolicyRejection};
-pub use robot::{BridgeStats, EStop, JitterStats, JournalStats, PoseMsg, SafetyState, ESTOP_ENCODING, POSE_ENCODING};
+pub use robot::{
+    BridgeStats, EStop, JitterStats, JournalStats, PoseMsg, SafetyState, ESTOP_ENCODING,
+    POSE_ENCODING,
+};
 pub use stats::{LearnerStats, RejectCounts, WorkerLag, WorkerStats};
 
 /// A fresh random run id for this process (sequence numbers restart with it).

@@ -9,9 +9,10 @@
 //! (a crash leaves every row written so far); the SVG is rewritten atomically every
 //! [`PLOT_EVERY`] and at shutdown.
 
+use agents::experiment::{draw_legend, labelled_line};
 use atomic_write_file::AtomicWriteFile;
-use keyexprs::BridgeStats;
-use keyexprs::{FleetKeys, LearnerStats, Role, WorkerStats, from_json};
+use keyexprs::runtime::{watch_stats, NodeStats};
+use keyexprs::{FleetKeys, LearnerStats, Role};
 use plotters::prelude::*;
 use std::collections::HashMap;
 use std::fs::{self, File};
@@ -19,7 +20,6 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use zenoh::Wait;
 
 /// The CSV's file name in the curve directory.
 pub const CSV_NAME: &str = "curve.csv";
@@ -70,7 +70,11 @@ pub struct Curve {
 
 impl Curve {
     /// Creates `dir`, writes the CSV header and subscribes to the actors' stats.
-    pub fn start(session: &zenoh::Session, keys: &FleetKeys, dir: &Path) -> anyhow::Result<Self> {
+    pub async fn start(
+        session: &zenoh::Session,
+        keys: &FleetKeys,
+        dir: &Path,
+    ) -> anyhow::Result<Self> {
         fs::create_dir_all(dir)?;
         let mut csv = BufWriter::new(File::create(dir.join(CSV_NAME))?);
         writeln!(csv, "{CSV_HEADER}")?;
@@ -78,27 +82,19 @@ impl Curve {
         let returns: Arc<Mutex<Returns>> = Arc::default();
         let stats = {
             let returns = returns.clone();
-            session
-                .declare_subscriber(keys.all_stats())
-                .callback(move |s| {
-                    let Some((role, id)) = FleetKeys::role_and_id(s.key_expr().as_str()) else {
-                        return;
-                    };
-                    let bytes = s.payload().to_bytes();
-                    let worker = match role {
-                        Role::Sim => from_json::<WorkerStats>(&bytes).ok(),
-                        Role::Robot => from_json::<BridgeStats>(&bytes).ok().map(|b| b.worker),
-                        _ => None,
-                    };
-                    if let Some(w) = worker {
-                        returns
-                            .lock()
-                            .unwrap_or_else(|e| e.into_inner())
-                            .insert((role, id.to_owned()), (w.mean_return, w.episodes));
-                    }
-                })
-                .wait()
-                .map_err(anyhow::Error::from_boxed)?
+            watch_stats(session, keys, move |role, id, stats| {
+                let worker = match stats {
+                    Some(NodeStats::Sim(w)) => w,
+                    Some(NodeStats::Robot(b)) => b.worker,
+                    _ => return,
+                };
+                returns
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .insert((role, id.to_owned()), (worker.mean_return, worker.episodes));
+            })
+            .await
+            .map_err(anyhow::Error::from_boxed)?
         };
         Ok(Curve {
             dir: dir.to_owned(),
@@ -265,20 +261,9 @@ pub fn render_svg(points: &[CurvePoint]) -> anyhow::Result<String> {
                 )],
             };
             for (name, colour, pts) in series {
-                chart
-                    .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
-                    .map_err(plot_err)?
-                    .label(name)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                    });
+                labelled_line(&mut chart, pts, name, colour).map_err(plot_err)?;
             }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(plot_err)?;
+            draw_legend(&mut chart).map_err(plot_err)?;
         }
         root.present().map_err(plot_err)?;
     }

@@ -1,52 +1,24 @@
 //! The `learner` binary as a real process on 127.0.0.1, fed by a Zenoh session in the test:
 //! bad batches, checkpoint and resume, and a plain-Zenoh JSON client.
 
-use keyexprs::{Ack, FleetKeys, LearnerStats, PackedTransitions, Policy, Role, SCHEMA_VERSION, Source, TransitionBatch, decode, encode};
-use keyexprs::runtime::ZenohArgs;
-use agents::envs::EnvArgs;
+use agents::envs::{EnvArgs, Environment, GridWorld};
+use keyexprs::runtime::{free_port, ChildProc, ZenohArgs};
+use keyexprs::{
+    decode, encode, Ack, FleetKeys, LearnerStats, PackedTransitions, Policy, Role, Source,
+    TransitionBatch, SCHEMA_VERSION,
+};
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-/// The learner process; SIGKILLed on drop if still running.
-struct LearnerProc(Child);
-
-impl LearnerProc {
-    fn spawn(fleet: &str, endpoint: &str, checkpoint: Option<&Path>, out: &Path) -> Self {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_learner"));
-        cmd.args(["--fleet", fleet, "--connect", endpoint, "--mode", "client"])
-            .args(["--publish-interval-ms", "50", "--ack-interval-ms", "100"])
-            .args(["--stats-interval-ms", "100"])
-            .stdout(std::fs::File::create(out).unwrap())
-            .stderr(Stdio::null());
-        if let Some(c) = checkpoint {
-            cmd.arg("--checkpoint").arg(c);
-        }
-        LearnerProc(cmd.spawn().unwrap())
-    }
-
-    /// SIGTERM, bounded wait, and the summary line it printed.
-    fn stop(mut self, out: &Path) -> serde_json::Value {
-        // SAFETY: kill(2) with a pid we spawned.
-        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(15);
-        while self.0.try_wait().unwrap().is_none() {
-            assert!(Instant::now() < deadline, "learner did not stop");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let text = std::fs::read_to_string(out).unwrap();
-        serde_json::from_str(text.lines().last().expect("a summary line")).unwrap()
-    }
-}
-
-impl Drop for LearnerProc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+/// SIGTERM, bounded wait, and the summary line the learner printed.
+fn stop(mut learner: ChildProc) -> serde_json::Value {
+    let status = learner.stop(Duration::from_secs(15));
+    assert!(status.is_some(), "learner did not stop");
+    let lines = learner.stdout_lines();
+    serde_json::from_str(lines.last().expect("a summary line")).unwrap()
 }
 
 /// A router session the learner connects to, with the fleet's keys.
@@ -61,12 +33,7 @@ struct Rig {
 
 impl Rig {
     async fn new(fleet: &str) -> Rig {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
         let session = ZenohArgs::router_on(fleet, &endpoint).open().await.unwrap();
         let dir = std::env::temp_dir().join(format!("learner-{fleet}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -80,6 +47,41 @@ impl Rig {
             dir,
             env_hash: spec.fingerprint(),
         }
+    }
+
+    /// The learner process (resuming from `checkpoint` if given), connected to this rig;
+    /// its stdout goes to `<dir>/<name>.out`, its stderr to `<dir>/<name>.log`.
+    fn spawn_learner(&self, name: &str, checkpoint: Option<&Path>) -> ChildProc {
+        let mut args: Vec<String> = [
+            "--fleet",
+            &self.fleet,
+            "--connect",
+            &self.endpoint,
+            "--mode",
+            "client",
+            "--publish-interval-ms",
+            "50",
+            "--ack-interval-ms",
+            "100",
+            "--stats-interval-ms",
+            "100",
+        ]
+        .map(str::to_owned)
+        .to_vec();
+        if let Some(c) = checkpoint {
+            args.push("--checkpoint".to_owned());
+            args.push(c.display().to_string());
+        }
+        let exe = Path::new(env!("CARGO_BIN_EXE_learner"));
+        ChildProc::spawn(name, exe, &args, &self.dir).unwrap()
+    }
+
+    /// A rig with a learner (no checkpoint) up.
+    async fn with_learner(fleet: &str) -> (Rig, ChildProc) {
+        let rig = Rig::new(fleet).await;
+        let learner = rig.spawn_learner("learner", None);
+        rig.wait_alive().await;
+        (rig, learner)
     }
 
     /// Waits (bounded) for the learner's liveliness token: its subscriber is up then.
@@ -103,7 +105,9 @@ impl Rig {
 
     /// A good batch of `n` transitions drawn from the grid.
     fn batch(&self, run_id: u64, seq: u64, n: usize) -> TransitionBatch<'static> {
-        let mut env = EnvArgs::default().instance(run_id * 1000 + seq).unwrap();
+        let mut env = GridWorld::new(EnvArgs::default().grid_config())
+            .unwrap()
+            .with_noise_seed(run_id * 1000 + seq);
         let ts: Vec<_> = (0..n)
             .map(|i| env.step((i % 4) as u16).transition)
             .collect();
@@ -119,6 +123,11 @@ impl Rig {
             policy_version: 0,
             transitions: PackedTransitions::from_transitions(&ts),
         }
+    }
+
+    /// Sends [`Rig::batch`]`(run_id, seq, n)`.
+    fn send_batch(&self, run_id: u64, seq: u64, n: usize) {
+        self.send(encode(&self.batch(run_id, seq, n)).unwrap());
     }
 
     fn send(&self, payload: Vec<u8>) {
@@ -152,11 +161,8 @@ impl Rig {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn each_bad_batch_kind_is_rejected_and_counted_while_learning_goes_on() {
-    let rig = Rig::new("bad").await;
-    let out = rig.dir.join("learner.out");
-    let learner = LearnerProc::spawn("bad", &rig.endpoint, None, &out);
-    rig.wait_alive().await;
-    rig.send(encode(&rig.batch(1, 0, 100)).unwrap());
+    let (rig, learner) = Rig::with_learner("bad").await;
+    rig.send_batch(1, 0, 100);
     let mut schema = rig.batch(1, 1, 100);
     schema.schema_version = SCHEMA_VERSION + 1;
     let mut hash = rig.batch(1, 1, 100);
@@ -173,7 +179,7 @@ async fn each_bad_batch_kind_is_rejected_and_counted_while_learning_goes_on() {
     ] {
         rig.send(bad);
     }
-    rig.send(encode(&rig.batch(1, 1, 100)).unwrap());
+    rig.send_batch(1, 1, 100);
     let st = rig
         .wait_stats(|s| s.sim_transitions == 200 && s.rejected.total() == 4)
         .await;
@@ -188,7 +194,7 @@ async fn each_bad_batch_kind_is_rejected_and_counted_while_learning_goes_on() {
     );
     let st = rig.wait_stats(|s| s.policy_version >= 1).await;
     assert_eq!(st.batches, 2);
-    let l = learner.stop(&out);
+    let l = stop(learner);
     assert_eq!(l["sim_count_total"].as_f64().unwrap(), 200.0);
     assert_eq!(l["rejected"]["invalid"], 0);
 }
@@ -210,11 +216,10 @@ async fn a_restarted_learner_resumes_versions_counts_and_dedup() {
             .await
             .unwrap()
     };
-    let out1 = rig.dir.join("first.out");
-    let first = LearnerProc::spawn("resume", &rig.endpoint, Some(&ckpt), &out1);
+    let first = rig.spawn_learner("first", Some(&ckpt));
     rig.wait_alive().await;
     for seq in 0..5 {
-        rig.send(encode(&rig.batch(7, seq, 200)).unwrap());
+        rig.send_batch(7, seq, 200);
     }
     rig.wait_stats(|s| s.sim_transitions == 1000 && s.policy_version >= 1)
         .await;
@@ -228,13 +233,12 @@ async fn a_restarted_learner_resumes_versions_counts_and_dedup() {
         assert!(Instant::now() < deadline, "no ack of seq 4");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    let s1 = first.stop(&out1);
+    let s1 = stop(first);
     let v1 = s1["policy_version"].as_u64().unwrap();
     assert!(v1 >= 1);
     assert_eq!(s1["sim_transitions"], 1000);
 
-    let out2 = rig.dir.join("second.out");
-    let second = LearnerProc::spawn("resume", &rig.endpoint, Some(&ckpt), &out2);
+    let second = rig.spawn_learner("second", Some(&ckpt));
     rig.wait_alive().await;
     // The resumed learner plans at once: version v1 + 1, resting on the same 1000 transitions.
     let deadline = Instant::now() + Duration::from_secs(10);
@@ -256,13 +260,13 @@ async fn a_restarted_learner_resumes_versions_counts_and_dedup() {
     assert_eq!(resumed.version, v1 + 1);
     assert_eq!(resumed.sim_transitions, 1000);
     // A resend of an old batch is a duplicate; a new one is folded.
-    rig.send(encode(&rig.batch(7, 2, 200)).unwrap());
-    rig.send(encode(&rig.batch(7, 5, 200)).unwrap());
+    rig.send_batch(7, 2, 200);
+    rig.send_batch(7, 5, 200);
     let st = rig
         .wait_stats(|s| s.sim_transitions == 1200 && s.duplicates == 1)
         .await;
     assert!(st.policy_version > v1);
-    let s2 = second.stop(&out2);
+    let s2 = stop(second);
     assert_eq!(s2["sim_count_total"].as_f64().unwrap(), 1200.0);
     assert_eq!(s2["per_worker"]["t0"], 1200);
 }
@@ -289,11 +293,8 @@ async fn read_json_policy_plain(
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_plain_zenoh_client_reads_the_json_policy_and_stats() {
-    let rig = Rig::new("json").await;
-    let out = rig.dir.join("learner.out");
-    let learner = LearnerProc::spawn("json", &rig.endpoint, None, &out);
-    rig.wait_alive().await;
-    rig.send(encode(&rig.batch(3, 0, 500)).unwrap());
+    let (rig, learner) = Rig::with_learner("json").await;
+    rig.send_batch(3, 0, 500);
     let deadline = Instant::now() + Duration::from_secs(10);
     let policy = loop {
         if let Some(p) = read_json_policy_plain(&rig.session, "json").await {
@@ -319,5 +320,5 @@ async fn a_plain_zenoh_client_reads_the_json_policy_and_stats() {
         .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
     assert_eq!(v["sim_transitions"], 500);
-    learner.stop(&out);
+    stop(learner);
 }

@@ -1,7 +1,8 @@
 //! The `robot-bridge` command line, shared by the `robot-bridge` binary and
 //! `snakectl robot-bridge`: a config file with per-flag overrides, run until a stop signal.
 
-use crate::{wait_for_stop, Bridge, BridgeConfig, BridgeSummary};
+use crate::{Bridge, BridgeConfig, BridgeSummary};
+use keyexprs::runtime::wait_for_stop;
 use keyexprs::runtime::ZenohArgs;
 use std::path::PathBuf;
 use std::time::Duration;

@@ -2,7 +2,7 @@
 //! A missing field takes its default, an unknown one is an error, and
 //! [`BridgeConfig::validate`] rejects out-of-range numbers before anything moves.
 
-use crate::hardware::virtual_robot::RealityGap;
+use crate::hardware::RealityGap;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -35,7 +35,6 @@ pub struct BridgeConfig {
     pub stats_interval_ms: u64,
     /// Where the pose comes from.
     pub pose: PoseSourceKind,
-    /// The hardware backend.
     pub hardware: HardwareConfig,
 }
 
@@ -100,7 +99,7 @@ pub enum PoseSourceKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum HardwareConfig {
-    /// The sim crate's snake with shifted parameters.
+    /// The sim crate's snake with shifted parameters (cargo feature `virtual`).
     Virtual(VirtualConfig),
     /// The Raspberry Pi (cargo feature `rpi`).
     Rpi(RpiConfig),
@@ -177,9 +176,7 @@ pub enum BridgeConfigError {
     /// Unreadable file.
     #[error("reading {path}: {source}")]
     Io {
-        /// The file.
         path: String,
-        /// The cause.
         source: std::io::Error,
     },
     /// Bad JSON or schema.

@@ -10,130 +10,30 @@
 //! finished transition, handed to the courier to journal and publish, tagged `real`.
 //!
 //! Timing: ticks run on absolute deadlines `start + k * period`; a tick more than one period
-//! late skips the missed ticks (counted as overruns). An e-stop rings the [`Doorbell`], which
-//! wakes the loop between ticks to vent at once instead of at the next deadline.
+//! late skips the missed ticks (counted as overruns). An e-stop rings the
+//! [`crate::inputs::Doorbell`], which wakes the loop between ticks to vent at once instead
+//! of at the next deadline.
 
 use crate::hardware::{Actuation, Hardware};
+use crate::inputs::Inputs;
 use crate::jitter::Jitter;
+use crate::mdp::{Pose2, RobotMdp};
 use crate::safety::{assess, SafetyInputs, SafetyLimits, SafetyTracker};
-use agents::envs::snake::{MotionPrimitive, N_LINKS, PrimitiveSet};
-use agents::model::{ActionId, EnvSpec, StateId, Transition};
+use agents::envs::snake::{MotionPrimitive, N_LINKS};
+use agents::model::{ActionId, StateId, Transition};
 use keyexprs::{JitterStats, SafetyState};
-use keyexprs::Policy;
-use agents::envs::snake::SnakeGrid;
-use sim::mdp::discretise;
-use agents::envs::snake::Pose2;
-use sim::terrain::Terrain;
 use std::f64::consts::{PI, TAU};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::mpsc::Sender;
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-/// Wakes the control loop between ticks.
-#[derive(Debug, Default)]
-pub struct Doorbell {
-    rung: Mutex<bool>,
-    cv: Condvar,
-}
-
-impl Doorbell {
-    /// Wakes the loop.
-    pub fn ring(&self) {
-        *self.rung.lock().unwrap_or_else(|e| e.into_inner()) = true;
-        self.cv.notify_all();
-    }
-
-    /// Sleeps until `deadline` or a ring; returns whether it was rung.
-    fn wait_until(&self, deadline: Instant) -> bool {
-        let mut rung = self.rung.lock().unwrap_or_else(|e| e.into_inner());
-        loop {
-            if *rung {
-                *rung = false;
-                return true;
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return false;
-            }
-            rung = self
-                .cv
-                .wait_timeout(rung, deadline - now)
-                .unwrap_or_else(|e| e.into_inner())
-                .0;
-        }
-    }
-}
 
 /// Ticks between recomputations of the jitter percentiles (a sort of the window).
 const JITTER_EVERY: u64 = 30;
 
-/// A policy and when it arrived.
-#[derive(Debug, Clone)]
-pub struct HeldPolicy {
-    /// The policy.
-    pub policy: Arc<Policy>,
-    /// When the bridge received it.
-    pub received: Instant,
-}
-
-/// What the Zenoh callbacks, the signal handlers and the courier tell the loop.
-#[derive(Debug, Default)]
-pub struct Inputs {
-    /// The newest acceptable policy.
-    pub policy: Mutex<Option<HeldPolicy>>,
-    /// The latest pose and when it was taken.
-    pub pose: Mutex<Option<(Pose2, Instant)>>,
-    /// E-stop from the `cmd/estop` key.
-    pub estop_remote: AtomicBool,
-    /// E-stop from SIGUSR1 (released by SIGUSR2).
-    pub estop_signal: AtomicBool,
-    /// E-stop from the e-stop file.
-    pub estop_file: AtomicBool,
-    /// The journal cannot take another record.
-    pub journal_full: AtomicBool,
-    /// Stop the loop (venting).
-    pub stop: AtomicBool,
-    /// Malformed or unusable inputs ignored.
-    pub bad_inputs: AtomicU64,
-    /// Wakes the loop.
-    pub doorbell: Doorbell,
-}
-
-impl Inputs {
-    /// Takes `p` if it is newer than the held policy.
-    pub fn offer_policy(&self, p: Policy) {
-        let mut held = self.policy.lock().unwrap_or_else(|e| e.into_inner());
-        let newer = held.as_ref().is_none_or(|h| p.version >= h.policy.version);
-        if newer {
-            *held = Some(HeldPolicy {
-                policy: Arc::new(p),
-                received: Instant::now(),
-            });
-        }
-    }
-
-    /// Sets the latest pose, taken now.
-    pub fn set_pose(&self, pose: Pose2) {
-        *self.pose.lock().unwrap_or_else(|e| e.into_inner()) = Some((pose, Instant::now()));
-    }
-
-    /// Engages or releases an e-stop flag, waking the loop on a change.
-    pub fn set_estop(&self, flag: &AtomicBool, engaged: bool) {
-        if flag.swap(engaged, Ordering::AcqRel) != engaged {
-            self.doorbell.ring();
-        }
-    }
-
-    fn estop_local(&self) -> bool {
-        self.estop_signal.load(Ordering::Acquire) || self.estop_file.load(Ordering::Acquire)
-    }
-}
-
 /// A finished primitive, for the courier.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Finished {
-    /// The transition.
     pub transition: Transition,
     /// The version of the policy that chose its action.
     pub policy_version: u64,
@@ -154,7 +54,6 @@ pub struct ControlStatus {
     pub episodes: u64,
     /// The largest |duty| commanded.
     pub max_duty_commanded: f64,
-    /// Jitter statistics.
     pub jitter: JitterStats,
     /// The policy version acted on.
     pub policy_version: u64,
@@ -171,21 +70,14 @@ pub struct ControlStatus {
 /// The loop's fixed parameters.
 #[derive(Debug, Clone)]
 pub struct ControlParams {
-    /// The MDP spec (the learner's).
-    pub spec: EnvSpec,
-    /// The grid.
-    pub grid: SnakeGrid,
-    /// The arena geometry (for discretising poses).
-    pub arena: Terrain,
-    /// The action set.
-    pub primitives: PrimitiveSet,
+    /// The MDP the loop acts in (the learner's).
+    pub mdp: RobotMdp,
     /// Simulated control period, s (1 / control_hz).
     pub period_s: f64,
     /// Wall-clock period (the simulated one divided by the virtual speed-up).
     pub wall_period: Duration,
-    /// Duty bound.
+    /// The cap on |duty| of every valve.
     pub max_duty: f64,
-    /// Safety limits.
     pub limits: SafetyLimits,
     /// Whether the hardware gives the pose.
     pub pose_from_hardware: bool,
@@ -233,7 +125,8 @@ impl Controller {
         inputs: Arc<Inputs>,
         out: Sender<Finished>,
     ) -> Self {
-        let ticks_per_primitive = (p.primitives.duration_s / p.period_s).round().max(1.0) as u64;
+        let ticks_per_primitive =
+            (p.mdp.primitives.duration_s / p.period_s).round().max(1.0) as u64;
         let jitter = Jitter::new(p.wall_period);
         Controller {
             hw,
@@ -349,17 +242,12 @@ impl Controller {
                 self.inputs.set_pose(pose);
             }
         }
-        let pose = *self.inputs.pose.lock().unwrap_or_else(|e| e.into_inner());
-        let policy = self
-            .inputs
-            .policy
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .clone();
+        let pose = self.inputs.latest_pose();
+        let policy = self.inputs.held_policy();
         if self.awaiting_reset {
             if let Some((pose, _)) = pose {
                 let s = self.discretise(pose);
-                self.awaiting_reset = self.p.spec.task.terminal[s as usize];
+                self.awaiting_reset = self.p.mdp.spec.task.terminal[s as usize];
             }
         }
         let inputs = SafetyInputs {
@@ -399,7 +287,7 @@ impl Controller {
             None => {
                 let s = self.discretise(pose);
                 let a = held.policy.actions[s as usize];
-                let prim = self.p.primitives.primitives[a as usize];
+                let prim = self.p.mdp.primitives.primitives[a as usize];
                 Running {
                     state: s,
                     action: a,
@@ -414,12 +302,11 @@ impl Controller {
             }
         };
         let act = Actuation::Gait {
-            gait: self.p.primitives.gait,
+            gait: self.p.mdp.primitives.gait,
             primitive: run.primitive,
             t: run.tick as f64 * self.p.period_s,
         };
-        let peak = act.duty().iter().fold(0.0f64, |m, d| m.max(d.abs()));
-        self.max_duty = self.max_duty.max(peak);
+        self.max_duty = self.max_duty.max(act.peak_duty());
         if let Err(e) = self.hw.actuate(&act, self.p.period_s) {
             tracing::error!("{e}");
             self.hardware_fault = true;
@@ -447,13 +334,13 @@ impl Controller {
     fn finish(&mut self, run: Running, after: Pose2) {
         let next = self.discretise(after);
         let turned = (after.theta - run.heading0 + PI).rem_euclid(TAU) - PI;
-        let (outcome, _saturated) = self.p.grid.observe(run.state, next, turned);
-        let done = self.p.spec.task.terminal[next as usize];
+        let (outcome, _saturated) = self.p.mdp.grid.observe(run.state, next, turned);
+        let done = self.p.mdp.spec.task.terminal[next as usize];
         let transition = Transition {
             state: run.state,
             action: run.action,
             outcome,
-            reward: self.p.spec.task.reward(next as usize) as f32,
+            reward: self.p.mdp.spec.task.reward(next as usize) as f32,
         };
         self.transitions += 1;
         if self
@@ -481,17 +368,12 @@ impl Controller {
     }
 
     fn discretise(&self, pose: Pose2) -> StateId {
-        discretise(&self.p.grid, &self.p.arena, pose)
+        self.p.mdp.discretise(pose)
     }
 
     fn publish_status(&self, now: Instant) {
-        let policy = self
-            .inputs
-            .policy
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .clone();
-        let pose = *self.inputs.pose.lock().unwrap_or_else(|e| e.into_inner());
+        let policy = self.inputs.held_policy();
+        let pose = self.inputs.latest_pose();
         let mut s = self.status.lock().unwrap_or_else(|e| e.into_inner());
         *s = ControlStatus {
             safety: self.safety,

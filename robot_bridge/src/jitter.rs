@@ -1,6 +1,7 @@
 //! Control-loop period jitter: `|measured period - nominal period|` over a window of the
 //! most recent ticks, with its median, 99th percentile and maximum.
 
+use agents::experiment::percentile;
 use keyexprs::JitterStats;
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -47,13 +48,7 @@ impl Jitter {
     pub fn stats(&self) -> JitterStats {
         let mut v: Vec<f64> = self.errors_us.iter().copied().collect();
         v.sort_by(f64::total_cmp);
-        let pct = |q: f64| {
-            if v.is_empty() {
-                0.0
-            } else {
-                v[((v.len() - 1) as f64 * q).round() as usize]
-            }
-        };
+        let pct = |q: f64| percentile(&v, q).unwrap_or(0.0);
         JitterStats {
             period_us: self.nominal.as_secs_f64() * 1e6,
             samples: v.len() as u64,

@@ -5,39 +5,27 @@
 //! `real`, to the learner. Real samples are the scarcest thing in the project: each batch is
 //! journaled on disk before it is sent and stays there until the learner acknowledges it.
 //!
+//! - [`Bridge`]: the process (starts every thread, shuts down); [`config`]: its config file;
+//!   [`cli`]: its command line.
 //! - [`hardware`]: the [`hardware::Hardware`] trait, the virtual robot and the Pi backend.
-//! - [`control`]: the 60 Hz loop; [`safety`]: when it stops; [`jitter`]: its timing.
-//! - [`journal`]: the crash-safe, bounded, append-only journal.
-//! - [`node`]: the process (Zenoh wiring, courier, signals); [`config`]: its config file.
+//! - [`control`]: the 60 Hz loop; [`safety`]: when it stops; [`jitter`]: its timing;
+//!   [`mdp`]: the snake MDP it acts in.
+//! - [`inputs`]: what the loop reads (policy, pose, e-stops) and the Zenoh and local
+//!   sources that write it.
+//! - The courier thread batches, journals and publishes the transitions; [`journal`]: the
+//!   crash-safe, bounded, append-only journal.
 
+mod bridge;
 pub mod cli;
 pub mod config;
 pub mod control;
+mod courier;
 pub mod hardware;
+pub mod inputs;
 pub mod jitter;
 pub mod journal;
-pub mod node;
+pub mod mdp;
 pub mod safety;
 
+pub use bridge::{Bridge, BridgeSummary};
 pub use config::BridgeConfig;
-pub use node::{Bridge, BridgeSummary};
-
-/// Waits for SIGINT, SIGTERM or the duration (seconds).
-pub async fn wait_for_stop(duration: Option<f64>) {
-    use tokio::signal::unix::{signal, SignalKind};
-    let mut term = match signal(SignalKind::terminate()) {
-        Ok(t) => t,
-        Err(e) => return tracing::error!("cannot listen for SIGTERM: {e}"),
-    };
-    let timer = async {
-        match duration {
-            Some(s) => tokio::time::sleep(std::time::Duration::from_secs_f64(s.max(0.0))).await,
-            None => std::future::pending().await,
-        }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT: stopping"),
-        _ = term.recv() => tracing::info!("SIGTERM: stopping"),
-        _ = timer => tracing::info!("duration elapsed: stopping"),
-    }
-}

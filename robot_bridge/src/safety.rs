@@ -62,7 +62,6 @@ pub fn assess(i: &SafetyInputs, limits: &SafetyLimits) -> SafetyState {
 /// Counts state changes: safe stops (leaving `Acting`) and e-stops engaged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SafetyTracker {
-    /// The current state.
     pub state: SafetyState,
     /// Transitions from `Acting` to any other state.
     pub safe_stops: u64,

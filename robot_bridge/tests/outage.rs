@@ -9,56 +9,31 @@
 //! The `learner` and `sim-worker` binaries are taken from the bridge's target directory
 //! (`cargo build --release -p learner -p sim` builds them; the workspace test run does).
 
+use keyexprs::runtime::{free_port, ChildProc, ZenohArgs};
 use keyexprs::BridgeStats;
 use keyexprs::{FleetKeys, Role};
-use keyexprs::runtime::ZenohArgs;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// A child process, SIGKILLed on drop if still running.
-struct Proc(Child);
-
-impl Proc {
-    fn spawn(cmd: &mut Command, out: &Path) -> Proc {
-        let child = cmd
-            .stdout(std::fs::File::create(out).unwrap())
-            .stderr(std::fs::File::create(out.with_extension("err")).unwrap())
-            .spawn()
-            .unwrap_or_else(|e| panic!("spawning {cmd:?}: {e}"));
-        Proc(child)
-    }
-
-    fn signal(&self, sig: libc::c_int) {
-        // SAFETY: kill(2) on a pid this test spawned.
-        unsafe { libc::kill(self.0.id() as libc::pid_t, sig) };
-    }
-
-    /// Waits (bounded) for the exit and returns the last stdout line as JSON.
-    fn finish(mut self, out: &Path, within: Duration) -> serde_json::Value {
-        let deadline = Instant::now() + within;
-        while self.0.try_wait().unwrap().is_none() {
-            assert!(
-                Instant::now() < deadline,
-                "{out:?} did not exit in {within:?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let text = std::fs::read_to_string(out).unwrap();
-        let last = text
-            .lines()
-            .last()
-            .unwrap_or_else(|| panic!("{out:?} printed nothing"));
-        serde_json::from_str(last).unwrap()
-    }
+/// Waits (bounded) for `child`'s exit and returns the last line of its stdout as JSON.
+fn finish(child: &mut ChildProc, within: Duration) -> serde_json::Value {
+    assert!(
+        child.wait_or_kill(within).is_some(),
+        "{} did not exit in {within:?}",
+        child.name
+    );
+    let lines = child.stdout_lines();
+    let last = lines
+        .last()
+        .unwrap_or_else(|| panic!("{} printed nothing", child.name));
+    serde_json::from_str(last).unwrap()
 }
 
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+/// Spawns `exe args...` with its output in `<dir>/<name>.out` and `<dir>/<name>.log`.
+fn spawn(name: &str, exe: &Path, args: &[&str], dir: &Path) -> ChildProc {
+    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    ChildProc::spawn(name, exe, &args, dir).unwrap()
 }
 
 fn sibling_binary(name: &str) -> PathBuf {
@@ -74,23 +49,28 @@ fn sibling_binary(name: &str) -> PathBuf {
     p
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn learner(fleet: &str, endpoint: &str, ckpt: &Path, out: &Path) -> Proc {
-    Proc::spawn(
-        Command::new(sibling_binary("learner"))
-            .args(["--fleet", fleet, "--connect", endpoint, "--mode", "client"])
-            .args(["--env", "snake", "--publish-interval-ms", "100"])
-            .args(["--ack-interval-ms", "200"])
-            .arg("--checkpoint")
-            .arg(ckpt),
-        out,
+fn learner(name: &str, fleet: &str, endpoint: &str, ckpt: &Path, dir: &Path) -> ChildProc {
+    let ckpt = ckpt.display().to_string();
+    spawn(
+        name,
+        &sibling_binary("learner"),
+        &[
+            "--fleet",
+            fleet,
+            "--connect",
+            endpoint,
+            "--mode",
+            "client",
+            "--env",
+            "snake",
+            "--publish-interval-ms",
+            "100",
+            "--ack-interval-ms",
+            "200",
+            "--checkpoint",
+            &ckpt,
+        ],
+        dir,
     )
 }
 
@@ -100,7 +80,7 @@ async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
     let dir = std::env::temp_dir().join(format!("bridge-outage-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
     let router = ZenohArgs::router_on(fleet, &endpoint).open().await.unwrap();
     let keys = FleetKeys::new(fleet).unwrap();
     let latest: Arc<Mutex<Option<BridgeStats>>> = Arc::default();
@@ -125,24 +105,31 @@ async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
     };
 
     let ckpt = dir.join("learner.ckpt");
-    let first = learner(fleet, &endpoint, &ckpt, &dir.join("learner1.out"));
-    let worker = Proc::spawn(
-        Command::new(sibling_binary("sim-worker"))
-            .args(["--fleet", fleet, "--connect", &endpoint, "--mode", "client"])
-            .args([
-                "--env",
-                "snake",
-                "--envs",
-                "1",
-                "--rate",
-                "30",
-                "--duration",
-                "3",
-            ])
-            .args(["--id", "w0"]),
-        &dir.join("worker.out"),
+    let first = learner("learner1", fleet, &endpoint, &ckpt, &dir);
+    let mut worker = spawn(
+        "worker",
+        &sibling_binary("sim-worker"),
+        &[
+            "--fleet",
+            fleet,
+            "--connect",
+            &endpoint,
+            "--mode",
+            "client",
+            "--env",
+            "snake",
+            "--envs",
+            "1",
+            "--rate",
+            "30",
+            "--duration",
+            "3",
+            "--id",
+            "w0",
+        ],
+        &dir,
     );
-    worker.finish(&dir.join("worker.out"), Duration::from_secs(30));
+    finish(&mut worker, Duration::from_secs(30));
 
     let cfg = dir.join("bridge.json");
     std::fs::write(
@@ -154,14 +141,22 @@ async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
         ),
     )
     .unwrap();
-    let bridge_out = dir.join("bridge.out");
-    let bridge = Proc::spawn(
-        Command::new(env!("CARGO_BIN_EXE_robot-bridge"))
-            .args(["--fleet", fleet, "--connect", &endpoint, "--mode", "client"])
-            .arg("--config")
-            .arg(&cfg)
-            .args(["--drain-ms", "10000"]),
-        &bridge_out,
+    let mut bridge = spawn(
+        "bridge",
+        Path::new(env!("CARGO_BIN_EXE_robot-bridge")),
+        &[
+            "--fleet",
+            fleet,
+            "--connect",
+            &endpoint,
+            "--mode",
+            "client",
+            "--config",
+            &cfg.display().to_string(),
+            "--drain-ms",
+            "10000",
+        ],
+        &dir,
     );
     let deadline = Instant::now() + Duration::from_secs(20);
     while transitions_now() < 20 {
@@ -172,12 +167,12 @@ async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
     let at_kill = transitions_now();
     tokio::time::sleep(Duration::from_secs(10)).await;
     let before_restart = transitions_now();
-    let second = learner(fleet, &endpoint, &ckpt, &dir.join("learner2.out"));
+    let mut second = learner("learner2", fleet, &endpoint, &ckpt, &dir);
     tokio::time::sleep(Duration::from_secs(6)).await;
     bridge.signal(libc::SIGTERM);
-    let b = bridge.finish(&bridge_out, Duration::from_secs(30));
+    let b = finish(&mut bridge, Duration::from_secs(30));
     second.signal(libc::SIGTERM);
-    let l = second.finish(&dir.join("learner2.out"), Duration::from_secs(30));
+    let l = finish(&mut second, Duration::from_secs(30));
 
     let made = b["transitions"].as_u64().unwrap();
     let in_model = l["real_transitions"].as_u64().unwrap();

@@ -3,12 +3,12 @@
 //! lost pose. Latency is measured from just before the command is sent to the instant the
 //! virtual valves were vented (the robot's valve probe).
 
+use agents::envs::snake::Pose2;
+use keyexprs::runtime::{free_port, Mode, ZenohArgs};
 use keyexprs::{EStop, SafetyState};
 use keyexprs::{FleetKeys, Policy, SCHEMA_VERSION};
-use keyexprs::runtime::{Mode, ZenohArgs};
 use robot_bridge::config::PoseSourceKind;
 use robot_bridge::{Bridge, BridgeConfig};
-use agents::envs::snake::Pose2;
 use sim::config::SimConfig;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -73,18 +73,10 @@ fn local() -> ZenohArgs {
     }
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn estop_vents_within_one_period() {
     let fleet = "estop";
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
     let mut cfg = config("estop");
     let estop_file = dir("estop").join("ESTOP");
     cfg.estop_file = Some(estop_file.clone());

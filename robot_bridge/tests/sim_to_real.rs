@@ -1,5 +1,5 @@
 //! Sim-to-real: pretrain on the sim, fine-tune on virtual-robot data with the learner's
-//! sim-prior rule (`learner::sim_to_real`), and compare both models with the virtual
+//! sim-prior rule (`agents::model::SimToReal`), and compare both models with the virtual
 //! robot's true outcome laws T_k(a) (estimated from many held-out samples), by L1 error per
 //! terrain type k and action a.
 //!
@@ -8,10 +8,10 @@
 //! separately); the arena is 9x9 cells with the border cells as goals and the start in the
 //! centre, so no relocation is ever clamped by a wall.
 
-use agents::model::{CountTable, RamSpec, Transition};
-use learner::sim_to_real::SimToReal;
-use robot_bridge::hardware::virtual_robot::RealityGap;
 use agents::envs::snake::N_OUTCOMES;
+use agents::model::SimToReal;
+use agents::model::{CountTable, RamSpec, Transition};
+use robot_bridge::hardware::RealityGap;
 use sim::config::SimConfig;
 use sim::mdp::MultiSnakeMdp;
 use sim::terrain::{Terrain, TerrainType};

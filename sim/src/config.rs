@@ -5,7 +5,7 @@
 //! degrees). A missing field takes its default, an unknown field is an error, and
 //! [`SimConfig::validate`] rejects non-finite or out-of-range numbers before any physics runs.
 
-use agents::envs::snake::{ConfigError, MdpConfig, SnakeGrid, SnakeTaskConfig, read_config_file};
+use agents::envs::snake::{read_config_file, ConfigError, MdpConfig, SnakeGrid, SnakeTaskConfig};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -373,7 +373,10 @@ mod tests {
     #[test]
     fn the_task_view_of_a_file_is_the_task_of_its_config() {
         let text = include_str!("../config/snake.default.json");
-        assert_eq!(SnakeTaskConfig::from_json(text).unwrap(), SimConfig::default().task());
+        assert_eq!(
+            SnakeTaskConfig::from_json(text).unwrap(),
+            SimConfig::default().task()
+        );
     }
 
     #[test]

@@ -4,10 +4,12 @@
 //! - [`terrain`]: the grid of typed cells (the hidden types of the RAM) and the arena walls.
 //! - [`friction`]: the anisotropic Coulomb law of Hu et al. (2009), capped per step.
 //! - [`snake`]: the body (rigid segments on revolute impulse joints), PWM and chamber
-//!   dynamics, Eq. 1 gait and the validation curvature wave.
+//!   dynamics driven by the Eq. 1 gait, and the validation curvature wave.
 //! - [`world`]: many isolated snakes per Rapier world, worlds on several threads.
 //! - [`sensors`]: noisy per-link curvature sensors.
-//! - [`mdp`]: the snake MDP (`agents::envs::Environment`) and its batched many-snake form.
+//! - [`mdp`]: the snake MDP stepped by physics ([`mdp::SnakeMdp`]; [`mdp::MultiSnakeMdp`] for
+//!   many snakes in one world). Its geometry, task and gait are `agents::envs::snake`'s.
+//! - [`worker`] (feature `worker`): the `sim-worker` process.
 
 pub mod config;
 pub mod friction;

@@ -14,7 +14,7 @@ use crate::sensors::CurvatureSensor;
 use crate::snake::Drive;
 use crate::terrain::Terrain;
 use crate::world::SnakeWorld;
-use agents::envs::snake::{ConfigError, N_LINKS, Pose2, SnakeGrid};
+use agents::envs::snake::{ConfigError, Pose2, SnakeGrid, N_LINKS};
 use agents::envs::{Environment, Step};
 use agents::hash::stream_seed;
 use agents::model::{ActionId, EnvSpec, StateId, Transition};

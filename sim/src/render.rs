@@ -7,9 +7,9 @@
 //! number, and [`cells_csv`] / [`parse_cells_csv`] are the per-cell `x,y,type` file the
 //! `render` binary reads and `snakectl render` writes.
 
+use crate::terrain::{Terrain, TerrainType};
 use agents::envs::snake::MdpConfig;
 use agents::envs::snake::SnakeGrid;
-use crate::terrain::{Terrain, TerrainType};
 use anyhow::{bail, Context};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;

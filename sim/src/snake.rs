@@ -24,7 +24,7 @@
 use crate::config::SimConfig;
 use crate::friction::{surface_force, Element};
 use crate::terrain::Terrain;
-use agents::envs::snake::{GaitParams, MotionPrimitive, N_LINKS, Pose2, duty_cycles};
+use agents::envs::snake::{duty_cycles, GaitParams, MotionPrimitive, Pose2, N_LINKS};
 use rapier2d::prelude::*;
 use std::f64::consts::TAU;
 

@@ -2,8 +2,8 @@
 //! `beta: S -> K` of the relocation action model: the physics reads them, the learner never
 //! does.
 
-use agents::envs::snake::{ConfigError, SnakeGrid};
 use crate::config::{LayoutSource, SurfaceParams, Surfaces, TerrainConfig};
+use agents::envs::snake::{ConfigError, SnakeGrid};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};

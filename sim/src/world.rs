@@ -14,8 +14,8 @@
 
 use crate::config::SimConfig;
 use crate::snake::{Drive, Snake};
-use agents::envs::snake::Pose2;
 use crate::terrain::Terrain;
+use agents::envs::snake::Pose2;
 use rapier2d::prelude::*;
 use std::sync::Arc;
 use std::time::{Duration, Instant};

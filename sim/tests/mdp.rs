@@ -1,12 +1,12 @@
 //! The snake MDP: determinism, consistency with eta, and terrain that the outcomes reveal.
 
+use agents::envs::snake::N_OUTCOMES;
 use agents::envs::Environment;
 use agents::model::{ActionId, OutcomeId};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use agents::envs::snake::N_OUTCOMES;
-use sim::mdp::MultiSnakeMdp;
 use sim::config::SimConfig;
+use sim::mdp::MultiSnakeMdp;
 use sim::mdp::SnakeMdp;
 use sim::terrain::{Terrain, TerrainType};
 use std::sync::Arc;

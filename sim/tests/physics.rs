@@ -1,9 +1,9 @@
 //! Behaviour of the snake physics: locomotion laws that must hold for the right reasons.
 
-use agents::envs::snake::{GaitParams, MotionPrimitive};
-use sim::config::SurfaceParams;
 use agents::envs::snake::Pose2;
+use agents::envs::snake::{GaitParams, MotionPrimitive};
 use sim::config::SimConfig;
+use sim::config::SurfaceParams;
 use sim::snake::{CurvatureWave, Drive};
 use sim::terrain::{Terrain, TerrainType};
 use sim::world::SnakeWorld;

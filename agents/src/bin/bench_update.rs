@@ -3,15 +3,16 @@
 //! and of SC-Rmax learning `K` (CRP reclustering plus the same planning) on the 2048 states.
 //! Prints the figures; `--json PATH` writes them as one JSON object.
 
-use agents::envs::{GridConfig, GridWorld};
-use agents::learners::Learner;
 use agents::envs::categorical;
+use agents::envs::{heading_grid, PlantedModel};
+use agents::envs::{GridConfig, GridWorld};
+use agents::experiment::percentile;
+use agents::learners::Learner;
 use agents::learners::{ScRmax, ScRmaxConfig};
 use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
-use agents::envs::{PlantedModel, heading_grid};
+use agents::model::CountTable;
 use agents::model::EnvSpec;
 use agents::model::Transition;
-use agents::model::CountTable;
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -66,7 +67,8 @@ fn time_updates(
     }
     ms.sort_by(f64::total_cmp);
     let k = learner.n_types();
-    (ms[ms.len() / 2], ms[ms.len() * 9 / 10], ms[ms.len() - 1], k)
+    let pct = |q| percentile(&ms, q).expect("at least one timed update");
+    (pct(0.5), pct(0.9), pct(1.0), k)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

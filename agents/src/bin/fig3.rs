@@ -4,10 +4,10 @@
 //! `--clusters auto` runs SC-Rmax learning its number of types; `--k-sweep` runs the
 //! experiment of [`k_sweep`] instead.
 
-use agents::learners::{Clusters, LearnerKind, LearnerParams};
-use agents::learners::l1_known_threshold;
-use agents::experiment::{RunConfig, RunTrace, run_grid};
 use agents::envs::GridConfig;
+use agents::experiment::{draw_legend, labelled_line, run_grid, RunConfig, RunTrace};
+use agents::learners::l1_known_threshold;
+use agents::learners::{Clusters, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use clap::parser::ValueSource;
 use clap::{CommandFactory, FromArgMatches, Parser};
@@ -317,21 +317,10 @@ fn draw_svg(
                 band,
             ))?;
         }
-        chart
-            .draw_series(LineSeries::new(
-                pts.iter().map(|&(x, m, _)| (x, m)),
-                colour.stroke_width(2),
-            ))?
-            .label(kind.name())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+        let line = pts.iter().map(|&(x, m, _)| (x, m)).collect();
+        labelled_line(&mut chart, line, kind.name(), colour)?;
     }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.8))
-        .draw()?;
+    draw_legend(&mut chart)?;
     root.present()?;
     Ok(())
 }

@@ -8,7 +8,7 @@
 //! ```
 //!
 //! and the predictive of new counts `x` given earlier counts `N` of the same law is the ratio
-//! `p(N + x) / p(N)`, which is what the clustering of [`crate::crp`] scores (with one new
+//! `p(N + x) / p(N)`, which is what the clustering of [`crate::clustering::CrpClustering`] scores (with one new
 //! count it is the posterior mean `(beta + N_o) / (H beta + N)`). Counts may be
 //! real (weighted sources), so everything is in terms of `ln G`, the log-Gamma function.
 

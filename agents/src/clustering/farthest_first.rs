@@ -1,6 +1,6 @@
 //! Farthest-first choice of initial cluster centres among states, from their counts. SC-Rmax
 //! seeds its EM restarts with it ([`crate::learners::ScRmax::restart`]) and the CRP clustering
-//! seeds its split proposals with it ([`crate::crp`]).
+//! seeds its split proposals with it ([`crate::clustering::CrpClustering`]).
 
 use crate::model::CountTable;
 

@@ -11,6 +11,6 @@ mod pool;
 mod split_merge;
 
 pub use crp::{CrpClustering, CrpConfig, UNASSIGNED};
-pub use pool::StateCounts;
 pub use dirichlet_multinomial::{ln_gamma, ln_marginal};
 pub use farthest_first::{farthest_first, law_distance, smoothed_law, state_total};
+pub use pool::StateCounts;

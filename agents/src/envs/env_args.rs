@@ -95,7 +95,9 @@ impl EnvArgs {
 
     /// The snake's task (grid and `mdp` section of `--sim-config`, or the built-in one).
     pub fn snake_task(&self) -> Result<SnakeTaskConfig, EnvArgsError> {
-        Ok(SnakeTaskConfig::load_or_default(self.sim_config.as_deref())?)
+        Ok(SnakeTaskConfig::load_or_default(
+            self.sim_config.as_deref(),
+        )?)
     }
 
     /// The fleet's environment spec.

@@ -1,9 +1,9 @@
 //! The environment interface that every data source implements: the grid benchmark here,
 //! the Rapier snake MDP in `sim`, the robot through the bridge.
 
-use crate::model::{ActionId, StateId};
 use crate::model::EnvSpec;
 use crate::model::Transition;
+use crate::model::{ActionId, StateId};
 
 /// One step's result.
 #[derive(Debug, Clone, Copy, PartialEq)]

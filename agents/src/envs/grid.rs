@@ -7,12 +7,12 @@
 //! probabilities, optionally mixed with a drift `g` towards a fixed compass direction (a slope):
 //! `T_k(a) = (1 - g) rotate(base_k, a) + g onehot(drift_k)`.
 
+use crate::envs::categorical;
 use crate::envs::{Environment, Step};
 use crate::model::RamError;
-use crate::model::{ActionId, Ram, RamSpec, StateId};
-use crate::envs::categorical;
-use crate::model::{EnvSpec, Task};
 use crate::model::Transition;
+use crate::model::{ActionId, Ram, RamSpec, StateId};
+use crate::model::{EnvSpec, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -35,49 +35,22 @@ pub struct GridTerrain {
 
 /// Eight distinguishable terrain types; a grid with `K` types uses the first `K`.
 pub const TERRAINS: [GridTerrain; 8] = [
-    GridTerrain {
-        name: "carpet",
-        base: [0.85, 0.05, 0.04, 0.04, 0.02],
-        drift: (0.0, 0),
-    },
-    GridTerrain {
-        name: "sand",
-        base: [0.40, 0.50, 0.04, 0.04, 0.02],
-        drift: (0.0, 0),
-    },
-    GridTerrain {
-        name: "ice",
-        base: [0.50, 0.04, 0.20, 0.20, 0.06],
-        drift: (0.0, 0),
-    },
-    GridTerrain {
-        name: "slope-south",
-        base: [0.85, 0.05, 0.04, 0.04, 0.02],
-        drift: (0.35, 2),
-    },
-    GridTerrain {
-        name: "mud",
-        base: [0.30, 0.30, 0.05, 0.05, 0.30],
-        drift: (0.0, 0),
-    },
-    GridTerrain {
-        name: "camber",
-        base: [0.55, 0.05, 0.35, 0.03, 0.02],
-        drift: (0.0, 0),
-    },
-    GridTerrain {
-        name: "slope-east",
-        base: [0.85, 0.05, 0.04, 0.04, 0.02],
-        drift: (0.35, 1),
-    },
-    GridTerrain {
-        name: "gravel",
-        base: [0.65, 0.20, 0.06, 0.06, 0.03],
-        drift: (0.0, 0),
-    },
+    GridTerrain::new("carpet", [0.85, 0.05, 0.04, 0.04, 0.02], (0.0, 0)),
+    GridTerrain::new("sand", [0.40, 0.50, 0.04, 0.04, 0.02], (0.0, 0)),
+    GridTerrain::new("ice", [0.50, 0.04, 0.20, 0.20, 0.06], (0.0, 0)),
+    GridTerrain::new("slope-south", [0.85, 0.05, 0.04, 0.04, 0.02], (0.35, 2)),
+    GridTerrain::new("mud", [0.30, 0.30, 0.05, 0.05, 0.30], (0.0, 0)),
+    GridTerrain::new("camber", [0.55, 0.05, 0.35, 0.03, 0.02], (0.0, 0)),
+    GridTerrain::new("slope-east", [0.85, 0.05, 0.04, 0.04, 0.02], (0.35, 1)),
+    GridTerrain::new("gravel", [0.65, 0.20, 0.06, 0.06, 0.03], (0.0, 0)),
 ];
 
 impl GridTerrain {
+    /// A terrain named `name` with slip law `base` and drift `(g, direction)`.
+    pub const fn new(name: &'static str, base: [f64; 5], drift: (f64, usize)) -> Self {
+        GridTerrain { name, base, drift }
+    }
+
     /// `T_k(a)` over the 5 outcomes.
     pub fn outcome_law(&self, action: usize) -> [f64; 5] {
         let mut p = [0.0; 5];

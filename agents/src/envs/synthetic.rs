@@ -4,12 +4,12 @@
 //! [`heading_grid`] is the 2048-state space of the benchmarks: 16 x 16 cells x 8 heading
 //! sectors, 9 actions, 27 outcomes `(forward, lateral, turn)` each in `{-1, 0, +1}`, body frame.
 
+use crate::envs::categorical;
 use crate::model::CountTable;
 use crate::model::RamError;
-use crate::model::{Ram, RamSpec, StateId};
-use crate::envs::categorical;
-use crate::model::{EnvSpec, Task};
 use crate::model::Transition;
+use crate::model::{EnvSpec, Task};
+use crate::model::{Ram, RamSpec, StateId};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -2,9 +2,13 @@
 //! clustering agreement, and the summary statistics every benchmark reports.
 
 mod metrics;
+#[cfg(feature = "plots")]
+mod plot;
 mod run;
 mod summary;
 
 pub use metrics::{adjusted_rand_index, mean_l1_error, next_state_l1};
+#[cfg(feature = "plots")]
+pub use plot::{draw_legend, labelled_line};
 pub use run::{run_grid, settle, RunConfig, RunTrace, TypeStability};
 pub use summary::{percentile, percentile_index};

@@ -4,12 +4,12 @@
 //! Thresholds are reached when a measure enters its band and stays there for the rest of the
 //! run (a momentary lucky dip does not count). A learner that never settles is censored.
 
-use crate::learners::{AnyLearner, LearnerKind, LearnerParams};
 use crate::envs::Environment;
-use crate::model::RamError;
 use crate::envs::{GridConfig, GridWorld};
-use crate::learners::Learner;
 use crate::experiment::mean_l1_error;
+use crate::learners::Learner;
+use crate::learners::{AnyLearner, LearnerKind, LearnerParams};
+use crate::model::RamError;
 use serde::{Deserialize, Serialize};
 
 /// What to run and how to measure it.

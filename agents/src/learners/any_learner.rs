@@ -5,17 +5,17 @@
 //! or learning it ([`LearnerKind::ScRmaxAuto`]). A `--clusters auto|K` option parses into
 //! [`Clusters`], and [`Clusters::sc_rmax`] turns it into the kind and parameters to build.
 
-use crate::model::CountTable;
-use crate::model::RamError;
-use crate::learners::{Learner, UpdateStats};
-use crate::planning::Planner;
-use crate::planning::ValueIteration;
 use crate::learners::RamRmax;
 use crate::learners::Rmax;
+use crate::learners::{Learner, UpdateStats};
 use crate::learners::{ScRmax, ScRmaxConfig};
 use crate::learners::{ScRmaxAuto, ScRmaxAutoConfig};
+use crate::model::CountTable;
 use crate::model::EnvSpec;
+use crate::model::RamError;
 use crate::model::Transition;
+use crate::planning::Planner;
+use crate::planning::ValueIteration;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 

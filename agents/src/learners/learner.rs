@@ -3,9 +3,9 @@
 
 use crate::model::CountTable;
 use crate::model::RamError;
-use crate::planning::{mean_over_actions, PlanStats, Planner};
-use crate::model::{ActionId, RamSpec};
 use crate::model::Transition;
+use crate::model::{ActionId, RamSpec};
+use crate::planning::{mean_over_actions, PlanStats, Planner};
 use serde::{Deserialize, Serialize};
 
 /// What one [`Learner::update`] did.

@@ -5,13 +5,13 @@
 //! known once `N_ka >= m`, and then every state of type `k` uses
 //! `P(o | s, a) = N_kao / N_ka`. Re-plans when the known set changes, like [`crate::learners::Rmax`].
 
-use crate::model::CountTable;
-use crate::model::RamError;
 use crate::learners::{Learner, UpdateStats};
-use crate::planning::{normalise_row, Planner};
-use crate::planning::ValueIteration;
+use crate::model::CountTable;
 use crate::model::EnvSpec;
+use crate::model::RamError;
 use crate::model::Transition;
+use crate::planning::ValueIteration;
+use crate::planning::{normalise_row, Planner};
 use serde::{Deserialize, Serialize};
 
 /// The known-type oracle.

@@ -5,13 +5,13 @@
 //! `R_max / (1 - gamma)`. The classic schedule re-plans when the known set changes; that is
 //! what [`Rmax::update`] does (with nothing newly known it returns at once).
 
-use crate::model::CountTable;
-use crate::model::RamError;
 use crate::learners::{Learner, UpdateStats};
-use crate::planning::{normalise_row, Planner};
-use crate::planning::ValueIteration;
+use crate::model::CountTable;
 use crate::model::EnvSpec;
+use crate::model::RamError;
 use crate::model::Transition;
+use crate::planning::ValueIteration;
+use crate::planning::{normalise_row, Planner};
 use serde::{Deserialize, Serialize};
 
 /// The Rmax learner.

@@ -36,14 +36,14 @@
 //! a state is known once its type is identified with confidence `tau` and that type's action
 //! model is known. With `tau = 0.9` and `K = 3` the MAP type has posterior above ~0.98.
 
-use crate::model::CountTable;
-use crate::model::RamError;
+use crate::clustering::{farthest_first, smoothed_law, state_total};
 use crate::learners::{Learner, UpdateStats};
+use crate::model::CountTable;
+use crate::model::EnvSpec;
+use crate::model::RamError;
+use crate::model::Transition;
 use crate::planning::Planner;
 use crate::planning::ValueIteration;
-use crate::clustering::{farthest_first, smoothed_law, state_total};
-use crate::model::EnvSpec;
-use crate::model::Transition;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -286,7 +286,7 @@ impl ScRmax {
         }
     }
 
-    /// Fits a fresh model by batch EM from farthest-first types ([`crate::seeding`]) and
+    /// Fits a fresh model by batch EM from farthest-first types ([`crate::clustering::farthest_first`]) and
     /// adopts it if it explains the counts better than the current one. Returns the sweeps spent.
     pub fn restart(&mut self) -> usize {
         const SWEEPS: usize = 100;

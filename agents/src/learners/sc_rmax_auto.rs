@@ -1,5 +1,5 @@
 //! SC-Rmax with the number of types learned: Rmax over a relocation action model whose state
-//! types come from the CRP mixture of [`crate::crp`] (the paper's future work, "parameter-less
+//! types come from the CRP mixture of [`crate::clustering::CrpClustering`] (the paper's future work, "parameter-less
 //! state clustering"). Types are born when a state's data fits no existing type and die when
 //! their last state leaves.
 //!
@@ -35,14 +35,14 @@
 //! - Split/merge every 100 updates: SC-Rmax's restart period, so both learners get the same
 //!   chance to leave a local optimum.
 
-use crate::model::CountTable;
 use crate::clustering::{CrpClustering, CrpConfig, UNASSIGNED};
-use crate::model::RamError;
 use crate::learners::{Learner, UpdateStats};
+use crate::model::CountTable;
+use crate::model::EnvSpec;
+use crate::model::RamError;
+use crate::model::Transition;
 use crate::planning::Planner;
 use crate::planning::ValueIteration;
-use crate::model::EnvSpec;
-use crate::model::Transition;
 use serde::{Deserialize, Serialize};
 
 /// Hyperparameters of SC-Rmax with learned `K`.

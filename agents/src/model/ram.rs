@@ -192,5 +192,3 @@ impl Ram {
         h.finish()
     }
 }
-
-

@@ -2,8 +2,8 @@
 //! (where the goal and hazards are) but not the dynamics (the terrain types and their
 //! outcome models); this is the RAM-Rmax setting of Leffler et al. (2007).
 
-use crate::model::RamError;
 use crate::hash::Fnv1a;
+use crate::model::RamError;
 use crate::model::{Ram, RamSpec, StateId};
 use serde::{Deserialize, Serialize};
 

@@ -12,8 +12,8 @@
 //! Sweeps are Gauss-Seidel (in place, states in index order) and warm-start from the caller's
 //! values; they stop when the largest change of a sweep falls below `tolerance`.
 
-use crate::model::{ActionId, Ram, RamSpec};
 use crate::model::Task;
+use crate::model::{ActionId, Ram, RamSpec};
 use serde::{Deserialize, Serialize};
 
 /// Stopping rule of value iteration.
@@ -58,7 +58,7 @@ pub struct PlanStats {
 }
 
 impl Backup {
-    /// Precomputes the tables for `ram` under `task` (validated by [`crate::EnvSpec::new`]).
+    /// Precomputes the tables for `ram` under `task` (validated by [`crate::model::EnvSpec::new`]).
     pub fn new(ram: &Ram, task: &Task) -> Self {
         let spec = *ram.spec();
         let h = spec.n_outcomes;

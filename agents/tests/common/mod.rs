@@ -1,8 +1,8 @@
 //! Shared by the agents test files.
 
-use agents::learners::{LearnerKind, LearnerParams};
-use agents::experiment::{RunConfig, RunTrace, run_grid};
 use agents::envs::GridConfig;
+use agents::experiment::{run_grid, RunConfig, RunTrace};
+use agents::learners::{LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 
 /// A `steps`-sample run of `kind` on the default 3-type grid of `seed` (m = 46, model

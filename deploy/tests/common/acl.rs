@@ -4,8 +4,10 @@
 
 use super::{snakectl, Cluster};
 use agents::model::Transition;
-use deploy::children::ChildProc;
-use keyexprs::{FleetKeys, PackedTransitions, Policy, Role, SCHEMA_VERSION, Source, TransitionBatch, encode};
+use keyexprs::runtime::{free_port, ChildProc};
+use keyexprs::{
+    encode, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch, SCHEMA_VERSION,
+};
 use rand::distr::{Alphanumeric, SampleString};
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
@@ -41,8 +43,42 @@ impl Credentials {
     }
 }
 
+/// A lab of throwaway credentials around a router to start: a random password per role, a
+/// free loopback port, the router's endpoint on it and a fresh directory for the files.
+pub struct Lab {
+    pub creds: Credentials,
+    pub port: u16,
+    pub endpoint: String,
+    pub dir: PathBuf,
+}
+
+impl Lab {
+    /// A lab whose router will listen on `<scheme>/127.0.0.1:<port>`, files in
+    /// [`fresh_dir`]`(name)`.
+    pub fn new(scheme: &str, name: &str) -> Lab {
+        let port = free_port().unwrap();
+        Lab {
+            creds: Credentials::generate(),
+            port,
+            endpoint: format!("{scheme}/127.0.0.1:{port}"),
+            dir: fresh_dir(name),
+        }
+    }
+
+    /// The shipped router config `template` (its `USERS_FILE` the lab's dictionary, and
+    /// `subs`) as a real `snakectl router` process on the lab's endpoint ([`start_router`]).
+    pub fn start_router(&self, template: &str, subs: &[(&str, &str)]) -> ChildProc {
+        let users = self.creds.write_dictionary(&self.dir).display().to_string();
+        let config = self.dir.join(Path::new(template).file_name().unwrap());
+        let mut all = vec![("USERS_FILE", users.as_str())];
+        all.extend_from_slice(subs);
+        instantiate(template, &all, &config);
+        start_router(&config, &self.endpoint, self.port, &self.dir)
+    }
+}
+
 /// A fresh, empty `<temp>/<name>-<pid>` directory.
-pub fn fresh_dir(name: &str) -> PathBuf {
+fn fresh_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -63,7 +99,7 @@ pub fn instantiate(template: &str, subs: &[(&str, &str)], out: &Path) {
 
 /// A real `snakectl router --zenoh-config <config> --listen <endpoint>`, once its port
 /// accepts connections (bounded wait).
-pub fn start_router(config: &Path, endpoint: &str, port: u16, dir: &Path) -> ChildProc {
+fn start_router(config: &Path, endpoint: &str, port: u16, dir: &Path) -> ChildProc {
     let router = ChildProc::spawn(
         "router",
         snakectl(),
@@ -212,6 +248,21 @@ pub async fn put_forged_batch(session: &zenoh::Session, fleet: &str, source: Sou
         .unwrap();
 }
 
+/// The version of the policy [`put_controls`] puts.
+pub const ALLOWED_VERSION: u64 = 2_000_000_000;
+
+/// The controls: a [`forged_batch`] from `control` through `sim` and a policy of version
+/// [`ALLOWED_VERSION`] through `learner` (sessions of the roles that may put them); returns
+/// once worker `w0` switched to that policy.
+pub async fn put_controls(c: &Cluster, sim: &zenoh::Session, learner: &zenoh::Session) {
+    put_forged_batch(sim, &c.fleet, Source::Sim, "control").await;
+    learner
+        .put(c.keys.policy(), forged_policy(&c.fleet, ALLOWED_VERSION))
+        .await
+        .unwrap();
+    wait_worker_version(c, "w0", ALLOWED_VERSION, Duration::from_secs(10)).await;
+}
+
 /// The policy versions a worker reported switching to.
 pub fn worker_versions(c: &Cluster, name: &str) -> Vec<u64> {
     std::fs::read_to_string(c.dir.join(format!("{name}.out")))
@@ -224,7 +275,7 @@ pub fn worker_versions(c: &Cluster, name: &str) -> Vec<u64> {
 }
 
 /// Waits (bounded) until worker `name` reports switching to policy `version`.
-pub async fn wait_worker_version(c: &Cluster, name: &str, version: u64, limit: Duration) {
+async fn wait_worker_version(c: &Cluster, name: &str, version: u64, limit: Duration) {
     let deadline = Instant::now() + limit;
     while !worker_versions(c, name).contains(&version) {
         assert!(

@@ -5,11 +5,10 @@
 
 pub mod acl;
 
-use deploy::children::{free_port, ChildProc};
-use keyexprs::runtime::newest_policy;
+use keyexprs::runtime::{free_port, newest_policy, ChildProc, ZenohArgs};
 use keyexprs::{FleetKeys, Policy, Role};
-use keyexprs::runtime::ZenohArgs;
 use std::path::{Path, PathBuf};
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
 /// The snakectl binary under test.
@@ -113,6 +112,24 @@ impl Cluster {
         self.spawn(id, &["sim-worker"], &a)
     }
 
+    /// A learner (with `learner_extra`), once alive, and sim workers `w0` and `w1` stepping
+    /// at `rate`; returns them once a policy rests on more than `transitions` sim transitions.
+    pub async fn learning(
+        &self,
+        learner_extra: &[&str],
+        rate: &str,
+        transitions: u64,
+    ) -> (ChildProc, ChildProc, ChildProc) {
+        let learner = self.learner("learner", learner_extra);
+        self.wait_alive(Role::Learner, "learner", Duration::from_secs(10))
+            .await;
+        let w0 = self.worker("w0", 0, rate, &[]);
+        let w1 = self.worker("w1", 1, rate, &[]);
+        self.wait_policy(Duration::from_secs(30), |p| p.sim_transitions > transitions)
+            .await;
+        (learner, w0, w1)
+    }
+
     /// Waits (bounded) until `alive/<role>/<id>` is visible.
     pub async fn wait_alive(&self, role: Role, id: &str, limit: Duration) {
         let key = self.keys.alive(role, id).unwrap();
@@ -157,13 +174,25 @@ impl Cluster {
 
     /// SIGTERMs `child`, waits (bounded) for a clean exit and returns its summary line.
     pub fn summary(&self, child: &mut ChildProc) -> serde_json::Value {
-        child.terminate();
-        self.finished(child, Duration::from_secs(15))
+        let status = child.stop(Duration::from_secs(15));
+        self.assert_clean(child, status);
+        self.summary_of(child)
     }
 
     /// Waits (bounded) for `child` to exit successfully and returns its summary line.
     pub fn finished(&self, child: &mut ChildProc, limit: Duration) -> serde_json::Value {
+        self.finished_plain(child, limit);
+        self.summary_of(child)
+    }
+
+    /// Waits (bounded) for `child` to exit successfully (no summary line expected).
+    pub fn finished_plain(&self, child: &mut ChildProc, limit: Duration) {
         let status = child.wait_or_kill(limit);
+        self.assert_clean(child, status);
+    }
+
+    /// Fails (with its stderr) unless `child` exited successfully.
+    fn assert_clean(&self, child: &ChildProc, status: Option<ExitStatus>) {
         let log = std::fs::read_to_string(self.dir.join(format!("{}.log", child.name)))
             .unwrap_or_default();
         assert!(
@@ -171,36 +200,17 @@ impl Cluster {
             "{} did not exit cleanly ({status:?}): {log}",
             child.name
         );
-        self.last_summary(&child.name)
-            .unwrap_or_else(|| panic!("no summary from {}", child.name))
     }
 
-    /// The last `"event":"summary"` line in `<name>.out`.
-    pub fn last_summary(&self, name: &str) -> Option<serde_json::Value> {
-        let text = std::fs::read_to_string(self.dir.join(format!("{name}.out"))).ok()?;
-        text.lines().rev().find_map(|l| {
-            serde_json::from_str::<serde_json::Value>(l)
-                .ok()
-                .filter(|v| v["event"] == "summary")
-        })
+    /// The last `"event":"summary"` line `child` printed.
+    fn summary_of(&self, child: &ChildProc) -> serde_json::Value {
+        child
+            .last_json_line(|v| v["event"] == "summary")
+            .unwrap_or_else(|| panic!("no summary from {}", child.name))
     }
 
     /// The path of `name` in the test dir, as a string.
     pub fn path(&self, name: &str) -> String {
         self.dir.join(name).display().to_string()
-    }
-}
-
-impl Cluster {
-    /// Waits (bounded) for `child` to exit successfully (no summary line expected).
-    pub fn finished_plain(&self, child: &mut deploy::children::ChildProc, limit: Duration) {
-        let status = child.wait_or_kill(limit);
-        let log = std::fs::read_to_string(self.dir.join(format!("{}.log", child.name)))
-            .unwrap_or_default();
-        assert!(
-            status.is_some_and(|s| s.success()),
-            "{} did not exit cleanly ({status:?}): {log}",
-            child.name
-        );
     }
 }

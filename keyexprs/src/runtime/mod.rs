@@ -1,8 +1,10 @@
 //! The Zenoh runtime every snake-rl process shares (the `runtime` feature, on by default):
 //! opening a session from the common options ([`ZenohArgs`]), logging, the learner's
-//! presence, the latest-policy query, the stop signal, the stats publisher, and the
-//! exactly-once [`BatchSender`] of both actors.
+//! presence, the latest-policy query, the stop signal, the stats publisher and watcher, the
+//! exactly-once [`BatchSender`] of both actors, and the child processes and free ports of
+//! the CLI, the benchmarks and the tests ([`ChildProc`], [`free_port`]).
 
+mod children;
 mod latest;
 mod logging;
 mod presence;
@@ -11,10 +13,11 @@ mod session;
 mod stats;
 mod stop;
 
+pub use children::{free_port, last_json_line, ChildProc};
 pub use latest::{fetch_latest_policy, newest_policy};
 pub use logging::init_logging;
 pub use presence::LearnerPresence;
-pub use sender::{BatchSender, ResendStore, SendError, SenderConfig, SenderCounters};
+pub use sender::{BatchSender, HeldBatch, ResendStore, SendError, SenderConfig, SenderCounters};
 pub use session::{Mode, ZenohArgs};
-pub use stats::publish_stats;
-pub use stop::wait_for_stop;
+pub use stats::{publish_stats, watch_stats, NodeStats};
+pub use stop::{print_summary, wait_for_stop};

@@ -13,7 +13,9 @@
 //! ([`LearnerPresence::resend_delay`]), and every 500 ms while draining at shutdown.
 
 use super::presence::LearnerPresence;
-use crate::{encode, Ack, BatchStamp, CodecError, FleetKeys, PackedTransitions, TransitionBatch, WireMessage};
+use crate::{
+    encode, Ack, BatchStamp, CodecError, FleetKeys, PackedTransitions, TransitionBatch, WireMessage,
+};
 use agents::model::Transition;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -32,16 +34,8 @@ pub trait ResendStore {
     /// What can go wrong in the store (the journal's disk errors).
     type Error: std::error::Error + Send + Sync + 'static;
 
-    /// Takes batch `seq` of run `run_id` (`transitions` transitions, encoded `payload`), sent
-    /// at `now`. `Ok(false)`: the store is full and took nothing.
-    fn hold(
-        &mut self,
-        run_id: u64,
-        seq: u64,
-        transitions: u64,
-        payload: &[u8],
-        now: Instant,
-    ) -> Result<bool, Self::Error>;
+    /// Takes `batch`, sent at `now`. `Ok(false)`: the store is full and took nothing.
+    fn hold(&mut self, batch: HeldBatch<'_>, now: Instant) -> Result<bool, Self::Error>;
 
     /// Frees every batch that `ack` covers. `run_id` is the sender's current run; a store
     /// that keeps batches of earlier runs (the journal) frees those that `ack` covers too.
@@ -56,6 +50,19 @@ pub trait ResendStore {
 
     /// Batches held, of every run.
     fn held_batches(&self) -> u64;
+}
+
+/// One closed batch as a store takes it.
+#[derive(Debug, Clone, Copy)]
+pub struct HeldBatch<'a> {
+    /// The sender's run.
+    pub run_id: u64,
+    /// Its sequence number in the run.
+    pub seq: u64,
+    /// Transitions in it.
+    pub transitions: u64,
+    /// The encoded [`TransitionBatch`], exactly as published.
+    pub payload: &'a [u8],
 }
 
 /// The batching and resend settings of a sender.
@@ -135,15 +142,17 @@ impl<S: ResendStore> BatchSender<S> {
         let bad = bad_acks.clone();
         let ack_subscriber = session
             .declare_subscriber(keys.ack(&stamp.worker_id)?)
-            .callback(move |s| match crate::decode::<Ack>(&s.payload().to_bytes()) {
-                Ok(a) => {
-                    let _ = tx.send(a);
-                }
-                Err(e) => {
-                    bad.fetch_add(1, Ordering::AcqRel);
-                    tracing::warn!("ignoring an undecodable ack: {e}");
-                }
-            })
+            .callback(
+                move |s| match crate::decode::<Ack>(&s.payload().to_bytes()) {
+                    Ok(a) => {
+                        let _ = tx.send(a);
+                    }
+                    Err(e) => {
+                        bad.fetch_add(1, Ordering::AcqRel);
+                        tracing::warn!("ignoring an undecodable ack: {e}");
+                    }
+                },
+            )
             .wait()?;
         let learner_seen = learners.appearances();
         Ok(BatchSender {
@@ -171,11 +180,7 @@ impl<S: ResendStore> BatchSender<S> {
 
     /// Adds one transition chosen by policy `policy_version`; closes the batch first if it
     /// holds another version's transitions, and after if it is full.
-    pub fn push(
-        &mut self,
-        t: &Transition,
-        policy_version: u64,
-    ) -> Result<(), SendError<S::Error>> {
+    pub fn push(&mut self, t: &Transition, policy_version: u64) -> Result<(), SendError<S::Error>> {
         if !self.batch.is_empty() && policy_version != self.batch_policy {
             self.flush()?;
         }
@@ -295,9 +300,15 @@ impl<S: ResendStore> BatchSender<S> {
 
     fn store_deferred(&mut self) -> Result<(), SendError<S::Error>> {
         while let Some((seq, n, payload)) = self.deferred.front() {
+            let batch = HeldBatch {
+                run_id: self.stamp.run_id,
+                seq: *seq,
+                transitions: *n,
+                payload,
+            };
             let stored = self
                 .store
-                .hold(self.stamp.run_id, *seq, *n, payload, Instant::now())
+                .hold(batch, Instant::now())
                 .map_err(SendError::Store)?;
             if !stored {
                 tracing::warn!(seq = *seq, "resend store full: batch deferred");

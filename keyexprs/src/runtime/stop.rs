@@ -23,3 +23,10 @@ pub async fn wait_for_stop(duration: Option<f64>) {
         _ = timer => tracing::info!("duration elapsed: stopping"),
     }
 }
+
+/// Prints a node's summary as one JSON line on stdout: the last line every process prints
+/// when it stops, which the tools and tests read.
+pub fn print_summary(summary: &impl serde::Serialize) -> serde_json::Result<()> {
+    println!("{}", serde_json::to_string(summary)?);
+    Ok(())
+}

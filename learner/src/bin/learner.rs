@@ -15,7 +15,7 @@ struct Cli {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     keyexprs::runtime::init_logging("info");
-    let summary = run(Cli::parse().learner).await?;
-    println!("{}", serde_json::to_string(&summary)?);
-    Ok(())
+    Ok(keyexprs::runtime::print_summary(
+        &run(Cli::parse().learner).await?,
+    )?)
 }

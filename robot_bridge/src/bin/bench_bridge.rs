@@ -8,14 +8,15 @@
 //! batch leaving the bridge (seen on the wire by this process) to the first published
 //! policy whose `real_transitions` covers it.
 
+use agents::experiment::percentile;
 use clap::Parser;
-use keyexprs::{FleetKeys, Policy, Source, TransitionBatch, decode};
-use keyexprs::runtime::{Mode, ZenohArgs};
+use keyexprs::runtime::{free_port, ChildProc, Mode, ZenohArgs};
+use keyexprs::{decode, FleetKeys, Policy, Source, TransitionBatch};
 use robot_bridge::config::{HardwareConfig, VirtualConfig};
 use robot_bridge::{Bridge, BridgeConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -48,16 +49,6 @@ struct Figures {
     transition_to_policy_max_ms: f64,
 }
 
-/// A child process, killed on drop.
-struct Kid(Child);
-
-impl Drop for Kid {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe()?;
     let p = exe.parent().unwrap_or(Path::new(".")).join(name);
@@ -80,23 +71,12 @@ fn cpu_seconds() -> anyhow::Result<f64> {
     Ok(ticks / hz)
 }
 
-fn pct(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     keyexprs::runtime::init_logging("warn");
     let cli = Cli::parse();
     let fleet = "bench";
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let dir = std::env::temp_dir().join(format!("bench-bridge-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir)?;
@@ -106,13 +86,23 @@ async fn main() -> anyhow::Result<()> {
         .open()
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    let _learner = Kid(Command::new(sibling("learner")?)
-        .args(["--fleet", fleet, "--env", "snake", "--connect", &endpoint])
-        .args(["--mode", "client"])
-        .args(["--publish-interval-ms", "50", "--ack-interval-ms", "100"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()?);
+    let learner_args = [
+        "--fleet",
+        fleet,
+        "--env",
+        "snake",
+        "--connect",
+        &endpoint,
+        "--mode",
+        "client",
+        "--publish-interval-ms",
+        "50",
+        "--ack-interval-ms",
+        "100",
+    ]
+    .map(str::to_owned);
+    // Its output goes to files in `dir`.
+    let _learner = ChildProc::spawn("learner", &sibling("learner")?, &learner_args, &dir)?;
     std::thread::sleep(Duration::from_millis(700));
     let status = Command::new(sibling("sim-worker")?)
         .args(["--fleet", fleet, "--env", "snake", "--connect", &endpoint])
@@ -196,6 +186,7 @@ async fn main() -> anyhow::Result<()> {
                 .map(|&(_, pt)| (pt - at).as_secs_f64() * 1e3)
         })
         .collect();
+    lat.sort_by(f64::total_cmp);
     let j = summary.stats.jitter;
     let f = Figures {
         seconds: wall,
@@ -208,7 +199,7 @@ async fn main() -> anyhow::Result<()> {
         cpu_percent_of_one_core: 100.0 * cpu / wall,
         real_transitions: st.transitions,
         latency_samples: lat.len(),
-        transition_to_policy_p50_ms: pct(&mut lat, 0.5),
+        transition_to_policy_p50_ms: percentile(&lat, 0.5).unwrap_or(f64::NAN),
         transition_to_policy_max_ms: lat.iter().copied().fold(f64::NAN, f64::max),
     };
     println!(

@@ -16,7 +16,7 @@ struct Cli {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     keyexprs::runtime::init_logging("info");
-    let summary = robot_bridge::cli::run(Cli::parse().args).await?;
-    println!("{}", serde_json::to_string(&summary)?);
-    Ok(())
+    Ok(keyexprs::runtime::print_summary(
+        &robot_bridge::cli::run(Cli::parse().args).await?,
+    )?)
 }

@@ -1,6 +1,6 @@
-//! The robot's hardware behind one trait, with two backends: [`virtual_robot`] (the sim's
-//! snake with shifted parameters) and [`rpi`] (GPIO PWM valves and an I2C ADC, cargo
-//! feature `rpi`).
+//! The robot's hardware behind one trait, with two backends: the virtual robot (the sim's
+//! snake with shifted parameters, [`RealityGap`]; cargo feature `virtual`, on by default)
+//! and the Raspberry Pi (GPIO PWM valves and an I2C ADC; cargo feature `rpi`).
 //!
 //! **Complete antagonism.** Each link has two 3-port/2-state valves, `a` and `b`. The signed
 //! duty cycle `mu` of Eq. 1 opens valve `a` for the fraction `mu` of each PWM period when
@@ -8,13 +8,20 @@
 //! `mu < 0`. Venting every chamber is `mu = 0` on every link: both valves closed, both
 //! chambers open to the exhaust.
 
-pub mod virtual_robot;
-
+mod reality_gap;
 #[cfg(feature = "rpi")]
-pub mod rpi;
+mod rpi;
+#[cfg(feature = "virtual")]
+mod virtual_robot;
 
-use agents::envs::snake::{GaitParams, MotionPrimitive, N_LINKS, duty_cycles};
-use agents::envs::snake::Pose2;
+pub use reality_gap::RealityGap;
+#[cfg(feature = "rpi")]
+pub use rpi::RpiRobot;
+#[cfg(feature = "virtual")]
+pub use virtual_robot::{ValveProbe, VirtualRobot};
+
+use crate::mdp::Pose2;
+use agents::envs::snake::{duty_cycles, GaitParams, MotionPrimitive, N_LINKS};
 
 /// What the valves do during the next control period.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,6 +47,11 @@ impl Actuation {
             Actuation::Gait { gait, primitive, t } => duty_cycles(gait, primitive, *t),
             Actuation::Vent => [0.0; N_LINKS],
         }
+    }
+
+    /// The largest |duty| of any link.
+    pub fn peak_duty(&self) -> f64 {
+        self.duty().iter().fold(0.0f64, |m, d| m.max(d.abs()))
     }
 
     /// The duty cycle of each valve `[a, b]` per link under complete antagonism, each

@@ -13,10 +13,10 @@
 
 use super::{Actuation, Hardware, HardwareError};
 use crate::config::{RpiConfig, SensorCalibration};
+use crate::mdp::Pose2;
 use agents::envs::snake::N_LINKS;
 use rppal::gpio::{Gpio, OutputPin};
 use rppal::i2c::I2c;
-use agents::envs::snake::Pose2;
 
 /// ADS1115 conversion register.
 const REG_CONVERSION: u8 = 0x00;

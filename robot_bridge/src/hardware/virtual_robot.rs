@@ -1,23 +1,18 @@
 //! The virtual robot: the `sim` crate's snake with parameters shifted away from the
-//! pretraining sim (the reality gap), so the whole bridge runs without a robot.
+//! pretraining sim (the [`RealityGap`]), so the whole bridge runs without a robot.
 //!
-//! The gap is three physical shifts, each a factor on the pretraining config:
-//! every Coulomb friction coefficient and drag of every surface (`friction_scale`), the
-//! chamber pressure time constant `tau` of `tau dp/dt = mu - p` (`pressure_tau_scale`),
-//! and the curvature sensors' noise (`sensor_noise_std_per_m`, absolute).
 //! The valves go through the sim's own 60 Hz PWM and chamber model: an [`Actuation::Gait`]
 //! starts the sim's Eq. 1 drive at `t = 0` (same gait, same capped primitive, same PWM
 //! sampling instants as the controller's), [`Actuation::Vent`] a zero-amplitude drive.
 
-use super::{Actuation, Hardware, HardwareError};
+use super::{Actuation, Hardware, HardwareError, RealityGap};
+use agents::envs::snake::Pose2;
 use agents::envs::snake::{GaitParams, MotionPrimitive, N_LINKS};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use sim::config::SimConfig;
 use sim::config::SurfaceParams;
 use sim::sensors::CurvatureSensor;
-use agents::envs::snake::Pose2;
-use sim::config::SimConfig;
 use sim::snake::Drive;
 use sim::terrain::Terrain;
 use sim::world::SnakeWorld;
@@ -25,52 +20,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-/// How the virtual robot differs from the pretraining sim.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RealityGap {
-    /// Factor on every friction coefficient and drag rate. Default 1.6.
-    pub friction_scale: f64,
-    /// Factor on the chamber pressure time constant. Default 2.5 (slower chambers).
-    pub pressure_tau_scale: f64,
-    /// The sensors' noise, 1/m. Default 0.6 (twice the sim's default).
-    pub sensor_noise_std_per_m: f64,
-}
-
-impl Default for RealityGap {
-    fn default() -> Self {
-        RealityGap {
-            friction_scale: 1.6,
-            pressure_tau_scale: 2.5,
-            sensor_noise_std_per_m: 0.6,
-        }
-    }
-}
-
 impl RealityGap {
-    /// No gap: the virtual robot is the pretraining sim.
-    pub const NONE: RealityGap = RealityGap {
-        friction_scale: 1.0,
-        pressure_tau_scale: 1.0,
-        sensor_noise_std_per_m: 0.3,
-    };
-
-    /// Rejects non-positive or non-finite factors.
-    pub fn validate(&self) -> Result<(), String> {
-        let ok = |v: f64| v.is_finite() && v > 0.0;
-        if ok(self.friction_scale)
-            && ok(self.pressure_tau_scale)
-            && self.sensor_noise_std_per_m.is_finite()
-            && self.sensor_noise_std_per_m >= 0.0
-        {
-            Ok(())
-        } else {
-            Err(format!(
-                "reality gap {self:?}: factors must be finite and > 0"
-            ))
-        }
-    }
-
     /// The virtual robot's physics: `sim` with the shifts applied.
     pub fn apply(&self, sim: &SimConfig) -> SimConfig {
         let mut c = sim.clone();
@@ -111,7 +61,7 @@ impl ValveProbe {
 
     fn record(&self, act: &Actuation) {
         let mut v = self.vented_since.lock().unwrap_or_else(|e| e.into_inner());
-        let peak = act.duty().iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        let peak = act.peak_duty();
         if peak == 0.0 {
             v.get_or_insert_with(Instant::now);
         } else {
@@ -221,6 +171,14 @@ impl Hardware for VirtualRobot {
 mod tests {
     use super::*;
 
+    fn peak_pressure(r: &VirtualRobot) -> f64 {
+        r.world
+            .snake(0)
+            .pressures()
+            .iter()
+            .fold(0.0f64, |m, p| m.max(p.abs()))
+    }
+
     #[test]
     fn gap_shifts_friction_tau_and_noise() {
         let base = SimConfig::default();
@@ -256,23 +214,13 @@ mod tests {
             };
             r.actuate(&act, period).unwrap();
         }
-        let bent = r
-            .world
-            .snake(0)
-            .pressures()
-            .iter()
-            .fold(0.0f64, |m, p| m.max(p.abs()));
+        let bent = peak_pressure(&r);
         assert!(bent > 0.3, "pressure {bent}");
         assert!(r.probe().vented_since().is_none());
         for _ in 0..60 {
             r.actuate(&Actuation::Vent, period).unwrap();
         }
-        let rest = r
-            .world
-            .snake(0)
-            .pressures()
-            .iter()
-            .fold(0.0f64, |m, p| m.max(p.abs()));
+        let rest = peak_pressure(&r);
         assert!(rest < 0.01, "pressure after venting {rest}");
         assert!(r.probe().vented_since().is_some());
     }

@@ -8,18 +8,18 @@
 //! Build with `--features rapier-profiler` to split the Rapier step into its stages
 //! (without it those rows read 0 and all Rapier time is in "rapier other").
 
+use agents::envs::snake::Pose2;
 use agents::model::ActionId;
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim::config::LayoutSource;
-use sim::world::{StepProfile, step_worlds};
-use agents::envs::snake::Pose2;
 use sim::config::SimConfig;
 use sim::mdp::MultiSnakeMdp;
 use sim::snake::Drive;
 use sim::terrain::Terrain;
 use sim::world::SnakeWorld;
+use sim::world::{step_worlds, StepProfile};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -146,9 +146,7 @@ fn mdp_rate(cfg: &SimConfig, n_steps: usize) -> anyhow::Result<(f64, f64)> {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .init();
+    keyexprs::runtime::init_logging("warn");
     let args = Args::parse();
     let cfg = SimConfig::load_or_default(args.config.as_deref())?;
     let s = args.scale;

@@ -16,9 +16,9 @@ use anyhow::{bail, Context};
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim::render::{Scene, parse_cells_csv, scene_svg, write_atomically};
 use sim::config::SimConfig;
 use sim::mdp::MultiSnakeMdp;
+use sim::render::{parse_cells_csv, scene_svg, write_atomically, Scene};
 use sim::terrain::Terrain;
 use std::path::PathBuf;
 
@@ -58,9 +58,7 @@ fn parse_actions(s: &str, n: usize) -> anyhow::Result<Vec<ActionId>> {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .init();
+    keyexprs::runtime::init_logging("warn");
     let args = Args::parse();
     let cfg = SimConfig::load_or_default(args.config.as_deref())?;
     let terrain = Terrain::from_config(&cfg.terrain)?;

@@ -1,7 +1,7 @@
 //! `sim-worker`: runs environments on the learner's latest policy and streams transitions.
 
 use clap::Parser;
-use sim::worker::{WorkerArgs, run};
+use sim::worker::{run, WorkerArgs};
 
 /// Runs M simulated environments and sends their transitions to the learner over Zenoh.
 #[derive(Parser)]
@@ -14,7 +14,7 @@ struct Cli {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     keyexprs::runtime::init_logging("info");
-    let summary = run(Cli::parse().worker).await?;
-    println!("{}", serde_json::to_string(&summary)?);
-    Ok(())
+    Ok(keyexprs::runtime::print_summary(
+        &run(Cli::parse().worker).await?,
+    )?)
 }

@@ -29,7 +29,9 @@ pub use outbox::Outbox;
 use actor::Actor;
 use agents::hash::stream_seed;
 use anyhow::Context;
-use keyexprs::runtime::{BatchSender, LearnerPresence, SenderConfig, fetch_latest_policy, wait_for_stop};
+use keyexprs::runtime::{
+    fetch_latest_policy, wait_for_stop, BatchSender, LearnerPresence, SenderConfig,
+};
 use keyexprs::{BatchStamp, FleetKeys, PolicyGate, Role, Source};
 use policy_slot::PolicySlot;
 use rand::SeedableRng;

@@ -3,7 +3,7 @@
 //! batches' `low_water` then tells the learner not to wait for it (sim data is cheap: a
 //! worker never blocks on a missing learner).
 
-use keyexprs::runtime::ResendStore;
+use keyexprs::runtime::{HeldBatch, ResendStore};
 use keyexprs::Ack;
 use std::collections::VecDeque;
 use std::convert::Infallible;
@@ -101,15 +101,8 @@ impl Outbox {
 impl ResendStore for Outbox {
     type Error = Infallible;
 
-    fn hold(
-        &mut self,
-        _run_id: u64,
-        seq: u64,
-        transitions: u64,
-        payload: &[u8],
-        now: Instant,
-    ) -> Result<bool, Infallible> {
-        Outbox::hold(self, seq, payload.to_vec(), transitions, now);
+    fn hold(&mut self, b: HeldBatch<'_>, now: Instant) -> Result<bool, Infallible> {
+        Outbox::hold(self, b.seq, b.payload.to_vec(), b.transitions, now);
         Ok(true)
     }
 
@@ -164,9 +157,6 @@ mod tests {
         let later = t0 + Duration::from_millis(2500);
         assert_eq!(o.due(later, Duration::from_secs(1)), [b"a".to_vec()]);
         assert!(o.due(later, Duration::from_secs(1)).is_empty());
-        assert_eq!(
-            o.due(later, Duration::ZERO),
-            [b"a".to_vec(), b"b".to_vec()]
-        );
+        assert_eq!(o.due(later, Duration::ZERO), [b"a".to_vec(), b"b".to_vec()]);
     }
 }

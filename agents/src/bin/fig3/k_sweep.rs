@@ -16,9 +16,9 @@
 //! goes away. The final model error (mean over the last [`FINAL_EVALS`] evaluations) shows it.
 
 use super::{measure, run_config, run_jobs, Args, Job, VI};
-use agents::learners::{Clusters, LearnerKind, LearnerParams};
-use agents::experiment::RunTrace;
 use agents::envs::GridConfig;
+use agents::experiment::{draw_legend, labelled_line, RunTrace};
+use agents::learners::{Clusters, LearnerKind, LearnerParams};
 use plotters::prelude::*;
 use serde_json::{json, Value};
 use std::path::Path;
@@ -361,19 +361,10 @@ fn draw_svg(path: &Path, args: &Args, summary: &Value) -> Result<(), Box<dyn std
     let colours = [RED, BLUE, MAGENTA, CYAN, BLACK, GREEN];
     for (arm, colour) in Arm::ALL.into_iter().zip(colours) {
         let pts: Vec<(f64, f64)> = cases.iter().map(|c| point(c, arm)).collect();
-        chart
-            .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))?
-            .label(arm.label())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+        labelled_line(&mut chart, pts.clone(), arm.label(), colour)?;
         chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, colour.filled())))?;
     }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.8))
-        .draw()?;
+    draw_legend(&mut chart)?;
     root.present()?;
     Ok(())
 }

@@ -235,9 +235,31 @@ mod tests {
     #[test]
     fn discretise_takes_the_cell_and_the_nearest_sector() {
         let g = SnakeGrid { nx: 4, ny: 3 };
-        let pose = Pose2 { x: 1.26, y: 0.4, theta: 2.0 };
-        assert_eq!(g.decode(g.discretise(0.5, pose)), CellState { x: 2, y: 0, heading: 1 });
-        let outside = Pose2 { x: -1.0, y: 9.0, theta: -1.6 };
-        assert_eq!(g.decode(g.discretise(0.5, outside)), CellState { x: 0, y: 2, heading: 3 });
+        let pose = Pose2 {
+            x: 1.26,
+            y: 0.4,
+            theta: 2.0,
+        };
+        assert_eq!(
+            g.decode(g.discretise(0.5, pose)),
+            CellState {
+                x: 2,
+                y: 0,
+                heading: 1
+            }
+        );
+        let outside = Pose2 {
+            x: -1.0,
+            y: 9.0,
+            theta: -1.6,
+        };
+        assert_eq!(
+            g.decode(g.discretise(0.5, outside)),
+            CellState {
+                x: 0,
+                y: 2,
+                heading: 3
+            }
+        );
     }
 }

@@ -42,7 +42,10 @@ fn invalid(msg: impl Into<String>) -> ConfigError {
 }
 
 /// Reads a config file; every error names the file.
-pub fn read_config_file<T>(path: &Path, parse: impl FnOnce(&str) -> Result<T, ConfigError>) -> Result<T, ConfigError> {
+pub fn read_config_file<T>(
+    path: &Path,
+    parse: impl FnOnce(&str) -> Result<T, ConfigError>,
+) -> Result<T, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
         path: path.display().to_string(),
         source,
@@ -102,7 +105,9 @@ impl MdpConfig {
     pub fn validate(&self, grid: SnakeGrid) -> Result<(), ConfigError> {
         let d = self.primitives.duration_s;
         if !(d.is_finite() && d > 0.0) {
-            return Err(invalid(format!("mdp.primitives.duration_s = {d} must be finite and > 0")));
+            return Err(invalid(format!(
+                "mdp.primitives.duration_s = {d} must be finite and > 0"
+            )));
         }
         let j = self.start_jitter;
         if !(j.is_finite() && (0.0..=1.0).contains(&j)) {
@@ -114,7 +119,12 @@ impl MdpConfig {
         if grid.nx == 0 || grid.ny == 0 {
             return Err(invalid("the terrain grid is empty"));
         }
-        for c in self.goals.iter().chain(&self.hazards).chain([&self.start_cell]) {
+        for c in self
+            .goals
+            .iter()
+            .chain(&self.hazards)
+            .chain([&self.start_cell])
+        {
             if c[0] >= grid.nx || c[1] >= grid.ny {
                 return Err(invalid(format!("cell {c:?} outside the grid")));
             }
@@ -197,13 +207,19 @@ impl SnakeTaskConfig {
 
     /// [`Self::from_json`] of a file (errors name it), or the built-in task without one.
     pub fn load_or_default(path: Option<&Path>) -> Result<Self, ConfigError> {
-        path.map_or_else(|| Ok(Self::default()), |p| read_config_file(p, Self::from_json))
+        path.map_or_else(
+            || Ok(Self::default()),
+            |p| read_config_file(p, Self::from_json),
+        )
     }
 
     /// Rejects a non-positive cell size and everything [`MdpConfig::validate`] rejects.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.cell_m.is_finite() && self.cell_m > 0.0) {
-            return Err(invalid(format!("terrain.cell_m = {} must be finite and > 0", self.cell_m)));
+            return Err(invalid(format!(
+                "terrain.cell_m = {} must be finite and > 0",
+                self.cell_m
+            )));
         }
         self.mdp.validate(self.grid)
     }
@@ -254,8 +270,16 @@ mod tests {
     fn spec_marks_goals_terminal_and_hazards_negative() {
         let spec = SnakeTaskConfig::default().spec();
         let g = SnakeGrid { nx: 8, ny: 8 };
-        let goal = g.encode(CellState { x: 6, y: 6, heading: 3 }) as usize;
-        let hazard = g.encode(CellState { x: 3, y: 4, heading: 0 }) as usize;
+        let goal = g.encode(CellState {
+            x: 6,
+            y: 6,
+            heading: 3,
+        }) as usize;
+        let hazard = g.encode(CellState {
+            x: 3,
+            y: 4,
+            heading: 0,
+        }) as usize;
         assert!(spec.task.terminal[goal] && spec.task.on_enter[goal] > 0.0);
         assert!(!spec.task.terminal[hazard] && spec.task.on_enter[hazard] < 0.0);
         assert_eq!(spec.ram.spec().n_outcomes, N_OUTCOMES);
@@ -273,7 +297,13 @@ mod tests {
             r#"{"mdp": {"start_heading": 4}}"#,
             r#"{"terrain": {"cell_m": -1}}"#,
         ] {
-            assert!(matches!(SnakeTaskConfig::from_json(bad), Err(ConfigError::Invalid(_))), "{bad}");
+            assert!(
+                matches!(
+                    SnakeTaskConfig::from_json(bad),
+                    Err(ConfigError::Invalid(_))
+                ),
+                "{bad}"
+            );
         }
     }
 }

@@ -8,9 +8,8 @@
 //! inputs a robot bridge ignored), errors (a robot's control-loop overruns; the learner and
 //! sim workers count their failures as rejects and drops) and the robot's safety state.
 
-use keyexprs::BridgeStats;
-use keyexprs::{FleetKeys, LearnerStats, Role, WorkerStats, from_json};
-use keyexprs::runtime::ZenohArgs;
+use keyexprs::runtime::{watch_stats, NodeStats, ZenohArgs};
+use keyexprs::{FleetKeys, LearnerStats, Role, WorkerStats};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
@@ -68,7 +67,8 @@ pub struct NodeRow {
 #[derive(Debug, Clone)]
 struct Seen {
     at: Instant,
-    json: Vec<u8>,
+    /// `None`: the latest stats were undecodable.
+    stats: Option<NodeStats>,
     /// `(when, transitions)` of the previous and the latest stats of an actor.
     marks: Vec<(Instant, u64)>,
 }
@@ -84,25 +84,19 @@ struct Board {
 }
 
 impl Board {
-    fn on_stats(&mut self, role: Role, id: &str, json: Vec<u8>) {
+    fn on_stats(&mut self, role: Role, id: &str, stats: Option<NodeStats>) {
         let now = Instant::now();
-        let transitions = match role {
-            Role::Sim => from_json::<WorkerStats>(&json).ok().map(|w| w.transitions),
-            Role::Robot => from_json::<BridgeStats>(&json)
-                .ok()
-                .map(|b| b.worker.transitions),
-            _ => None,
-        };
+        let transitions = stats.as_ref().and_then(NodeStats::actor_transitions);
         let seen = self
             .stats
             .entry((role.as_str(), id.to_owned()))
             .or_insert_with(|| Seen {
                 at: now,
-                json: Vec::new(),
+                stats: None,
                 marks: Vec::new(),
             });
         seen.at = now;
-        seen.json = json;
+        seen.stats = stats;
         if let Some(t) = transitions {
             seen.marks.push((now, t));
             if seen.marks.len() > 2 {
@@ -113,16 +107,19 @@ impl Board {
 
     /// The rows of every node alive or with stats, sorted by role and id.
     fn rows(&self) -> Vec<NodeRow> {
-        let learner: Option<LearnerStats> = self
+        let learner: Option<&LearnerStats> = self
             .stats
             .iter()
             .filter(|((r, _), _)| *r == Role::Learner.as_str())
             .max_by_key(|(_, s)| s.at)
-            .and_then(|(_, s)| from_json(&s.json).ok());
+            .and_then(|(_, s)| match &s.stats {
+                Some(NodeStats::Learner(l)) => Some(l),
+                _ => None,
+            });
         let names: BTreeSet<&NodeKey> = self.stats.keys().chain(&self.alive).collect();
         names
             .into_iter()
-            .filter_map(|key| self.row(key, learner.as_ref()))
+            .filter_map(|key| self.row(key, learner))
             .collect()
     }
 
@@ -162,37 +159,29 @@ impl Board {
             row.drops = Some(w.dropped_batches);
             row.policy_lag = lag();
         };
-        match role {
-            Role::Learner => {
-                if let Ok(l) = from_json::<LearnerStats>(&seen.json) {
-                    row.rate = Some(l.transitions_per_s);
-                    row.policy_version = Some(l.policy_version);
-                    row.rejects = Some(l.rejected.total());
-                }
+        match &seen.stats {
+            Some(NodeStats::Learner(l)) => {
+                row.rate = Some(l.transitions_per_s);
+                row.policy_version = Some(l.policy_version);
+                row.rejects = Some(l.rejected.total());
             }
-            Role::Sim => {
-                if let Ok(w) = from_json::<WorkerStats>(&seen.json) {
-                    actor(&mut row, &w);
-                }
+            Some(NodeStats::Sim(w)) => actor(&mut row, w),
+            Some(NodeStats::Robot(b)) => {
+                actor(&mut row, &b.worker);
+                row.rejects = Some(b.bad_inputs);
+                row.errors = Some(b.jitter.overruns);
+                row.safety = serde_json::to_value(b.safety)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_owned));
             }
-            Role::Robot => {
-                if let Ok(b) = from_json::<BridgeStats>(&seen.json) {
-                    actor(&mut row, &b.worker);
-                    row.rejects = Some(b.bad_inputs);
-                    row.errors = Some(b.jitter.overruns);
-                    row.safety = serde_json::to_value(b.safety)
-                        .ok()
-                        .and_then(|v| v.as_str().map(str::to_owned));
-                }
-            }
-            Role::Watcher => {}
+            None => {}
         }
         Some(row)
     }
 }
 
 /// The table as text.
-pub fn render(fleet: &str, rows: &[NodeRow]) -> String {
+fn render(fleet: &str, rows: &[NodeRow]) -> String {
     let dash = || "-".to_owned();
     let num = |v: Option<u64>| v.map_or_else(dash, |x| x.to_string());
     let mut out = format!(
@@ -230,25 +219,20 @@ pub fn render(fleet: &str, rows: &[NodeRow]) -> String {
 }
 
 /// Runs `snakectl top`.
-pub async fn run(args: &TopArgs) -> anyhow::Result<()> {
+pub(super) async fn run(args: &TopArgs) -> anyhow::Result<()> {
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
     let board = Arc::new(Mutex::new(Board::default()));
     let _stats = {
         let board = board.clone();
-        session
-            .declare_subscriber(keys.all_stats())
-            .callback(move |s| {
-                if let Some((role, id)) = FleetKeys::role_and_id(s.key_expr().as_str()) {
-                    board.lock().unwrap_or_else(|e| e.into_inner()).on_stats(
-                        role,
-                        id,
-                        s.payload().to_bytes().into_owned(),
-                    );
-                }
-            })
-            .await
-            .map_err(anyhow::Error::from_boxed)?
+        watch_stats(&session, &keys, move |role, id, stats| {
+            board
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .on_stats(role, id, stats);
+        })
+        .await
+        .map_err(anyhow::Error::from_boxed)?
     };
     let _alive = {
         let board = board.clone();

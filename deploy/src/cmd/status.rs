@@ -1,11 +1,21 @@
 //! `snakectl status`: the live nodes of a fleet, from their liveliness tokens.
 
-use keyexprs::{FleetKeys, Role};
 use keyexprs::runtime::ZenohArgs;
+use keyexprs::{FleetKeys, Role};
 use std::time::Duration;
 
+/// Options of `snakectl status`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StatusArgs {
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+    /// How long to collect answers (ms).
+    #[arg(long, default_value_t = 1000)]
+    timeout_ms: u64,
+}
+
 /// Queries `alive/**` and returns the live `(role, id)` pairs, sorted.
-pub async fn live_nodes(
+async fn live_nodes(
     session: &zenoh::Session,
     keys: &FleetKeys,
     timeout: Duration,
@@ -30,7 +40,9 @@ pub async fn live_nodes(
 }
 
 /// Prints the live nodes, one `role id` per line.
-pub async fn run(args: &ZenohArgs, timeout: Duration) -> anyhow::Result<()> {
+pub(super) async fn run(args: &StatusArgs) -> anyhow::Result<()> {
+    let timeout = Duration::from_millis(args.timeout_ms);
+    let args = &args.zenoh;
     let keys = FleetKeys::new(&args.fleet)?;
     let session = args.open().await.map_err(anyhow::Error::from_boxed)?;
     // Give the session a moment to reach the peers before asking.

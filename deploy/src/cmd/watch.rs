@@ -1,13 +1,29 @@
 //! `snakectl watch policy`: prints each policy version as it arrives (the latest one first,
 //! from `policy/latest`, then every publication on `policy`).
 
-use keyexprs::{FleetKeys, Policy, decode};
 use keyexprs::runtime::ZenohArgs;
+use keyexprs::{decode, FleetKeys, Policy};
 use std::time::Duration;
 use tokio::sync::mpsc;
 
+/// What `snakectl watch` watches.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum WatchArgs {
+    /// Print each policy version as it arrives.
+    Policy {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// Exit after this many versions.
+        #[arg(long)]
+        count: Option<u64>,
+        /// One JSON object per line.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
 /// One line about a policy: human-readable, or its JSON view without the per-state vectors.
-pub fn describe(p: &Policy, json: bool) -> String {
+fn describe(p: &Policy, json: bool) -> String {
     if json {
         serde_json::json!({
             "version": p.version,
@@ -32,7 +48,13 @@ pub fn describe(p: &Policy, json: bool) -> String {
 }
 
 /// Prints policies until `count` were printed (if given) or SIGINT/SIGTERM.
-pub async fn run(args: &ZenohArgs, count: Option<u64>, json: bool) -> anyhow::Result<()> {
+pub(super) async fn run(what: &WatchArgs) -> anyhow::Result<()> {
+    let WatchArgs::Policy {
+        zenoh: args,
+        count,
+        json,
+    } = what;
+    let (count, json) = (*count, *json);
     let keys = FleetKeys::new(&args.fleet)?;
     let session = args.open().await.map_err(anyhow::Error::from_boxed)?;
     let (tx, mut rx) = mpsc::unbounded_channel::<Vec<u8>>();

@@ -3,7 +3,7 @@
 use keyexprs::runtime::{Mode, ZenohArgs};
 
 /// The router's default endpoint when `--listen` is not given.
-pub const DEFAULT_ROUTER_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+const DEFAULT_ROUTER_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
 /// The router options: `args` with the mode forced to router, listening on
 /// [`DEFAULT_ROUTER_ENDPOINT`] unless `--listen` or a config file says otherwise.
@@ -25,7 +25,7 @@ pub async fn open_router(args: &ZenohArgs) -> anyhow::Result<zenoh::Session> {
 }
 
 /// Runs a router until SIGINT/SIGTERM.
-pub async fn run(args: &ZenohArgs) -> anyhow::Result<()> {
+pub(super) async fn run(args: &ZenohArgs) -> anyhow::Result<()> {
     let endpoints = router_args(args)
         .config()
         .and_then(|c| c.get_json("listen/endpoints"))

@@ -11,13 +11,13 @@
 //!   acknowledgements of every recorded run.
 
 use crate::snakelog::{EntryKind, LogReader};
+use agents::envs::EnvArgs;
 use anyhow::Context;
-use keyexprs::{Ack, FleetKeys, Policy, RejectCounts, Role, TransitionBatch, WireMessage, decode};
 use keyexprs::runtime::ZenohArgs;
+use keyexprs::{decode, Ack, FleetKeys, Policy, RejectCounts, Role, TransitionBatch, WireMessage};
 use learner::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
 use learner::{IngestConfig, Ingestor};
 use serde::Serialize;
-use agents::envs::EnvArgs;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -85,7 +85,7 @@ pub struct ReplaySummary {
 }
 
 /// Replays `args.log` directly or by publishing.
-pub async fn run(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
+pub(super) async fn run(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     if args.publish {
         publish(args).await
     } else {
@@ -94,7 +94,7 @@ pub async fn run(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
 }
 
 /// Folds the log into a fresh [`Ingestor`]; writes a checkpoint if asked.
-pub fn direct(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
+fn direct(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     let mut log = LogReader::open(&args.log)?;
     let spec = args.env.spec()?;
     let env_hash = spec.fingerprint();

@@ -9,10 +9,14 @@
 //! batch of an unknown run at any sequence number, so such a batch with valid transitions is
 //! folded; keeping unknown senders out is the access-control list's job (deploy/acl).
 
+use super::cluster::{env, FLEET, SENDERS};
+use super::report::FaultReport;
 use agents::model::{RamSpec, Transition};
-use keyexprs::{PackedTransitions, SCHEMA_VERSION, Source, TransitionBatch, encode};
-use rand::{Rng, RngCore};
+use keyexprs::{encode, FleetKeys, PackedTransitions, Source, TransitionBatch, SCHEMA_VERSION};
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::borrow::Cow;
+use std::path::Path;
 
 /// One kind of hostile payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -145,6 +149,69 @@ impl Target {
         }
         bytes
     }
+}
+
+/// The fault suite's fleet and environment, as the hostile payloads target them.
+pub fn target() -> anyhow::Result<Target> {
+    let spec = env().spec()?;
+    Ok(Target {
+        fleet: FLEET.into(),
+        env_hash: spec.fingerprint(),
+        spec: *spec.ram.spec(),
+    })
+}
+
+/// Writes `<kind>-<n>.bin` for every hostile kind but [`Hostile::Oversize`].
+pub fn write_corpus(dir: &Path, seed: u64) -> anyhow::Result<usize> {
+    std::fs::create_dir_all(dir)?;
+    let t = target()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut n = 0;
+    for kind in Hostile::ALL.into_iter().filter(|&k| k != Hostile::Oversize) {
+        for i in 0..3 {
+            std::fs::write(
+                dir.join(format!("{}-{i}.bin", kind.name())),
+                t.payload(kind, &mut rng),
+            )?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// Sends `n` hostile payloads, on the sim and real keys of every sender, then `replays`
+/// (exact replays of earlier batches) on `w0`'s.
+pub(super) async fn flood(
+    router: &zenoh::Session,
+    keys: &FleetKeys,
+    target: &Target,
+    replays: Vec<Vec<u8>>,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+    report: &mut FaultReport,
+) -> anyhow::Result<()> {
+    for i in 0..n {
+        let kind = Hostile::ALL[rng.random_range(0..Hostile::ALL.len())];
+        let source = if i % 2 == 0 {
+            Source::Sim
+        } else {
+            Source::Real
+        };
+        let key = keys.transitions(source, SENDERS[i % SENDERS.len()])?;
+        router
+            .put(&key, target.payload(kind, rng))
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        report.hostile_sent += 1;
+    }
+    for p in replays {
+        router
+            .put(keys.transitions(Source::Sim, "w0")?, p)
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        report.replays_sent += 1;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -10,8 +10,8 @@
 use crate::snakelog::{Entry, EntryKind, LogHeader, LogWriter};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use keyexprs::{FleetKeys, Role};
 use keyexprs::runtime::ZenohArgs;
+use keyexprs::{FleetKeys, Role};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -52,7 +52,7 @@ pub struct RecordSummary {
 }
 
 /// Records until SIGINT/SIGTERM or `--duration`.
-pub async fn run(args: &RecordArgs) -> anyhow::Result<RecordSummary> {
+pub(super) async fn run(args: &RecordArgs) -> anyhow::Result<RecordSummary> {
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     keyexprs::check_segment("node id", &args.id)?;
     let header = LogHeader {

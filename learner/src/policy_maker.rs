@@ -1,15 +1,15 @@
-//! The planning side of the learner: replace the agent's counts with the merged ones, run
-//! its update (EM for SC-Rmax, then value iteration), and turn the result into the next
-//! versioned [`Policy`]. Runs on its own thread so that ingestion never waits on it.
+//! The policy maker: the agent plus the policy version sequence. It replaces the agent's
+//! counts with the merged ones, runs its update (EM for SC-Rmax, then value iteration) and
+//! turns the result into the next versioned [`Policy`].
 
 use agents::learners::{AnyLearner, Learner};
 use agents::model::CountTable;
 use keyexprs::{Policy, SCHEMA_VERSION};
 
-/// What the ingest side hands over for one planning round.
+/// What the ingest side hands over for one new policy.
 #[derive(Debug, Clone)]
-pub struct PlanRequest {
-    /// `n_sim + w_real n_real`.
+pub struct PolicyRequest {
+    /// The sim and real counts, merged by the sim-to-real rule.
     pub counts: CountTable,
     /// Sim transitions behind it.
     pub sim_transitions: u64,
@@ -19,17 +19,17 @@ pub struct PlanRequest {
 
 /// The agent and the version sequence.
 #[derive(Debug, Clone)]
-pub struct Planner {
+pub struct PolicyMaker {
     agent: AnyLearner,
     version: u64,
     fleet: String,
     env_hash: u64,
 }
 
-impl Planner {
-    /// A planner whose next policy is `last_version + 1`.
+impl PolicyMaker {
+    /// A policy maker whose next policy is `last_version + 1`.
     pub fn new(agent: AnyLearner, last_version: u64, fleet: String, env_hash: u64) -> Self {
-        Planner {
+        PolicyMaker {
             agent,
             version: last_version,
             fleet,
@@ -42,13 +42,13 @@ impl Planner {
         &self.agent
     }
 
-    /// The last version planned.
+    /// The last version made.
     pub fn version(&self) -> u64 {
         self.version
     }
 
     /// Updates the agent from `req` and returns the next policy.
-    pub fn plan(&mut self, req: PlanRequest) -> anyhow::Result<Policy> {
+    pub fn next_policy(&mut self, req: PolicyRequest) -> anyhow::Result<Policy> {
         self.agent
             .replace_counts(req.counts)
             .map_err(|e| anyhow::anyhow!("merged counts refused by the agent: {e}"))?;

@@ -13,15 +13,15 @@
 //! grid shares one spec), so `--sim-config` must be the learner's for the true map to be the
 //! one the fleet runs on.
 
+use agents::envs::snake::SnakeGrid;
 use anyhow::bail;
 use clap::Args;
 use keyexprs::runtime::newest_policy;
-use keyexprs::{FleetKeys, Policy, decode};
 use keyexprs::runtime::ZenohArgs;
+use keyexprs::{decode, FleetKeys, Policy};
 use serde::Serialize;
-use agents::envs::snake::SnakeGrid;
-use sim::render::{Scene, agreement, cell_majority, cells_csv, scene_svg, write_atomically};
 use sim::config::SimConfig;
+use sim::render::{agreement, cell_majority, cells_csv, scene_svg, write_atomically, Scene};
 use sim::terrain::Terrain;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -189,7 +189,7 @@ impl SnakeTruth {
 /// Draws the latest policy once (or, with `--watch`, every newer one); returns the last
 /// drawing. Errors when no learner answers within the timeout or the policy is not this
 /// snake MDP's.
-pub async fn run(args: &RenderArgs) -> anyhow::Result<Rendered> {
+pub(super) async fn run(args: &RenderArgs) -> anyhow::Result<Rendered> {
     let truth = SnakeTruth::load(args.sim_config.as_deref())?;
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;

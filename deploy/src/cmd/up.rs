@@ -7,15 +7,15 @@
 //! nodes' stats. On Ctrl-C, SIGTERM or after `--duration` the workers are stopped first (they
 //! drain their last acknowledgements), then the learner (it checkpoints); then a summary.
 
-use crate::children::{free_port, ChildProc};
-use crate::router::open_router;
-use indicatif::{ProgressBar, ProgressStyle};
-use keyexprs::{FleetKeys, LearnerStats, Role, WorkerStats, from_json};
-use keyexprs::runtime::ZenohArgs;
-use serde::Serialize;
+use super::router::open_router;
+use super::summary::JsonOut;
 use agents::envs::EnvArgs;
+use indicatif::{ProgressBar, ProgressStyle};
+use keyexprs::runtime::{free_port, watch_stats, ChildProc, NodeStats, ZenohArgs};
+use keyexprs::{FleetKeys, LearnerStats, WorkerStats};
+use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -52,9 +52,9 @@ pub struct UpArgs {
     /// Where the nodes' stdout/stderr go [default: a new directory under the temp dir].
     #[arg(long, value_name = "DIR")]
     pub log_dir: Option<PathBuf>,
-    /// Also write the summary as one JSON object to this file.
-    #[arg(long, value_name = "FILE")]
-    pub json: Option<PathBuf>,
+    /// `--json FILE`: also write the summary there.
+    #[command(flatten)]
+    pub json: JsonOut,
 }
 
 /// What `snakectl up` reports at the end.
@@ -102,7 +102,7 @@ impl Progress {
 }
 
 /// Runs a local cluster; returns its summary.
-pub async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
+pub(super) async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
     let started = Instant::now();
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     let endpoint = match args.zenoh.listen.first() {
@@ -123,28 +123,18 @@ pub async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
     let progress = Arc::new(Mutex::new(Progress::default()));
     let _stats = {
         let progress = progress.clone();
-        router
-            .declare_subscriber(keys.all_stats())
-            .callback(move |s| {
-                let key = s.key_expr().as_str().to_owned();
-                let bytes = s.payload().to_bytes();
-                let mut p = progress.lock().unwrap_or_else(|e| e.into_inner());
-                match FleetKeys::role_and_id(&key) {
-                    Some((Role::Learner, _)) => {
-                        if let Ok(l) = from_json::<LearnerStats>(&bytes) {
-                            p.learner = Some(l);
-                        }
-                    }
-                    Some((Role::Sim, id)) => {
-                        if let Ok(w) = from_json::<WorkerStats>(&bytes) {
-                            p.workers.insert(id.to_owned(), w);
-                        }
-                    }
-                    _ => {}
+        watch_stats(&router, &keys, move |_, id, stats| {
+            let mut p = progress.lock().unwrap_or_else(|e| e.into_inner());
+            match stats {
+                Some(NodeStats::Learner(l)) => p.learner = Some(l),
+                Some(NodeStats::Sim(w)) => {
+                    p.workers.insert(id.to_owned(), w);
                 }
-            })
-            .await
-            .map_err(anyhow::Error::from_boxed)?
+                _ => {}
+            }
+        })
+        .await
+        .map_err(anyhow::Error::from_boxed)?
     };
 
     let exe = std::env::current_exe()?;
@@ -211,11 +201,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
         let mut finals = BTreeMap::new();
         for w in &mut workers {
             w.wait_or_kill(Duration::from_secs(8));
-            finals.insert(w.name.clone(), last_json_line(&log_dir, &w.name));
+            finals.insert(w.name.clone(), summary_line(w));
         }
-        learner.terminate();
-        learner.wait_or_kill(Duration::from_secs(10));
-        (last_json_line(&log_dir, "learner"), finals)
+        learner.stop(Duration::from_secs(10));
+        (summary_line(&learner), finals)
     })
     .await?;
     let last = progress
@@ -232,21 +221,13 @@ pub async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
         last_learner_stats: last,
     };
     print_summary(&out);
-    if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_vec_pretty(&out)?)?;
-    }
+    args.json.write(&out)?;
     Ok(out)
 }
 
 /// The last JSON line a node printed on stdout (its summary), or `null`.
-fn last_json_line(log_dir: &Path, name: &str) -> serde_json::Value {
-    std::fs::read_to_string(log_dir.join(format!("{name}.out")))
-        .ok()
-        .and_then(|text| {
-            text.lines()
-                .rev()
-                .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        })
+fn summary_line(node: &ChildProc) -> serde_json::Value {
+    node.last_json_line(|_| true)
         .unwrap_or(serde_json::Value::Null)
 }
 

@@ -1,0 +1,111 @@
+//! The `snakectl` command line: one file per subcommand, the [`Command`] enum and its
+//! dispatch here. `learner`, `sim-worker` and `robot-bridge` run those crates' nodes in the
+//! foreground (the same as their own binaries).
+
+mod faults;
+mod learner;
+mod record;
+mod render;
+mod replay;
+mod robot_bridge;
+mod router;
+mod sim_worker;
+mod status;
+mod summary;
+mod top;
+mod up;
+mod watch;
+
+pub use record::{RecordArgs, RecordSummary};
+pub use render::{learned_cells, RenderArgs, Rendered};
+pub use replay::{ReplayArgs, ReplaySummary};
+pub use router::open_router;
+pub use status::StatusArgs;
+pub use summary::JsonOut;
+pub use top::{NodeRow, TopArgs};
+pub use up::{UpArgs, UpSummary};
+pub use watch::WatchArgs;
+
+use ::learner::LearnerArgs;
+use clap::{Parser, Subcommand};
+use keyexprs::runtime::ZenohArgs;
+use sim::worker::WorkerArgs;
+
+/// Run and inspect a snake-rl fleet over Zenoh.
+#[derive(Parser)]
+#[command(name = "snakectl", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+impl Cli {
+    /// Runs the subcommand.
+    pub async fn run(self) -> anyhow::Result<()> {
+        self.command.run().await
+    }
+}
+
+/// A `snakectl` subcommand.
+#[derive(Subcommand)]
+pub enum Command {
+    /// Start a router, the learner and N sim workers on this machine; show progress.
+    Up(UpArgs),
+    /// Watch something as it changes.
+    Watch {
+        #[command(subcommand)]
+        what: WatchArgs,
+    },
+    /// List the live nodes of the fleet (from liveliness tokens).
+    Status(StatusArgs),
+    /// Run a Zenoh router (default endpoint tcp/127.0.0.1:7447).
+    Router {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+    },
+    /// Run the learner in the foreground (the same as the `learner` binary).
+    Learner(LearnerArgs),
+    /// Run a sim worker in the foreground (the same as the `sim-worker` binary).
+    SimWorker(WorkerArgs),
+    /// Run a robot bridge in the foreground (the same as the `robot-bridge` binary).
+    RobotBridge(::robot_bridge::cli::BridgeArgs),
+    /// Show each live node's rates, policy lag, drops, rejects, errors and safety state.
+    Top(TopArgs),
+    /// Run the fault suite: SIGKILLs, a cut link and hostile floods against a local cluster.
+    Faults(crate::faults::FaultArgs),
+    /// Record every transition batch and policy of a fleet to a .snakelog file.
+    Record(RecordArgs),
+    /// Feed a .snakelog recording into a learner (directly, or by publishing it).
+    Replay(ReplayArgs),
+    /// Draw a live learner's learned type map beside the true terrain map (SVG + CSV).
+    Render(RenderArgs),
+}
+
+impl Command {
+    /// Runs it to the end.
+    pub async fn run(self) -> anyhow::Result<()> {
+        match self {
+            Command::Up(args) => up::run(args).await.map(drop),
+            Command::Watch { what } => watch::run(&what).await,
+            Command::Status(args) => status::run(&args).await,
+            Command::Router { zenoh } => router::run(&zenoh).await,
+            Command::Learner(args) => learner::run(args).await,
+            Command::SimWorker(args) => sim_worker::run(args).await,
+            Command::RobotBridge(args) => robot_bridge::run(args).await,
+            Command::Faults(args) => faults::run(&args).await,
+            Command::Top(args) => top::run(&args).await,
+            Command::Record(args) => summary::print_json(&record::run(&args).await?),
+            Command::Replay(args) => summary::print_json(&replay::run(&args).await?),
+            Command::Render(args) => render::run(&args).await.map(drop),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_cli_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
+    }
+}

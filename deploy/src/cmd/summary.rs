@@ -1,0 +1,29 @@
+//! A command's summary: printed as one JSON line on stdout, or written as pretty JSON to the
+//! file of `--json`.
+
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// Prints a command's summary as one JSON line on stdout.
+pub(super) fn print_json(summary: &impl Serialize) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(summary)?);
+    Ok(())
+}
+
+/// The `--json FILE` option.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct JsonOut {
+    /// Also write the summary as one JSON object to this file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+impl JsonOut {
+    /// Writes `summary` (pretty JSON) to the file, if one was given.
+    pub fn write(&self, summary: &impl Serialize) -> anyhow::Result<()> {
+        if let Some(path) = &self.json {
+            std::fs::write(path, serde_json::to_vec_pretty(summary)?)?;
+        }
+        Ok(())
+    }
+}

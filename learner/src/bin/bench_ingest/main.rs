@@ -1,0 +1,270 @@
+//! `bench-ingest`: the learner's ingestion rate over loopback Zenoh, against raw Zenoh, with
+//! the policy propagation latency and the learner's memory over a soak.
+//!
+//! Built only with the `bench` feature:
+//! `cargo run --release -p learner --features bench --bin bench-ingest -- --json PATH`.
+//!
+//! Phases, all on 127.0.0.1 with explicit endpoints on free ports and multicast scouting off:
+//! 1. `ingest_core`: [`learner::Ingestor::ingest`] alone, in this process;
+//! 2. `soak`: the real learner node in a child process (this binary re-run as `learner`),
+//!    fed by `--workers` Zenoh sessions (`workers`);
+//! 3. `raw`: the same workers, unthrottled, to a child that only counts.
+//!
+//! The children's stdout and stderr go to files in a temporary directory, removed at the end.
+//!
+//! Prints a table; `--json PATH` writes one JSON object.
+
+mod host;
+mod ingest_core;
+mod latency;
+mod raw;
+mod soak;
+mod workers;
+
+use agents::envs::EnvArgs;
+use anyhow::ensure;
+use clap::{Args, Parser, Subcommand};
+use host::TempDir;
+use learner::LearnerArgs;
+use raw::{raw_sink, raw_zenoh, RawSinkArgs};
+use serde_json::json;
+use soak::learner_soak;
+use std::path::PathBuf;
+use std::time::Duration;
+use workers::payload_bytes;
+
+/// The target rate of learner ingestion, transitions/s.
+const BAR_TRANSITIONS_PER_S: f64 = 10_000_000.0;
+/// The fleet of every bench node.
+pub const FLEET: &str = "bench";
+/// The node id of the learner child.
+pub const LEARNER_ID: &str = "learner";
+/// The node id of the raw-Zenoh sink child.
+pub const RAW_SINK_ID: &str = "raw-sink";
+/// Distinct pre-built batches each worker cycles through.
+pub const POOL_BATCHES: usize = 16;
+/// Bound on waiting for a child to come up, drain, or stop.
+pub const CHILD_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Measures the learner's ingestion over loopback Zenoh against raw Zenoh, the policy
+/// propagation latency and the learner's memory; see the module docs for the phases.
+#[derive(Parser)]
+#[command(name = "bench-ingest", version, args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    child: Option<ChildRole>,
+    #[command(flatten)]
+    bench: BenchArgs,
+}
+
+/// The roles this binary plays as a child of the bench.
+#[derive(Subcommand)]
+enum ChildRole {
+    /// (internal) The real learner node, exactly as the `learner` binary runs it.
+    #[command(hide = true)]
+    Learner(Box<LearnerArgs>),
+    /// (internal) A subscriber to every transition key that only counts messages and bytes.
+    #[command(hide = true)]
+    RawSink(RawSinkArgs),
+}
+
+/// The bench's options.
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Write the figures as one JSON object here.
+    #[arg(long, value_name = "PATH")]
+    pub json: Option<PathBuf>,
+    /// Length of the learner soak, minutes.
+    #[arg(long, default_value_t = 0.25)]
+    pub minutes: f64,
+    /// Publishing workers (each its own Zenoh session).
+    #[arg(long, default_value_t = 4)]
+    pub workers: usize,
+    /// Transitions per batch (680: an 8 KiB payload).
+    #[arg(long, default_value_t = 680)]
+    pub batch: usize,
+    /// Unacknowledged batches a worker keeps in flight to the learner.
+    #[arg(long, default_value_t = 256)]
+    pub window: u64,
+    /// The learner's ack cadence, ms (the workers' flow control).
+    #[arg(long, default_value_t = 5)]
+    pub ack_interval_ms: u64,
+    /// Seconds of load before the measurement window of each phase opens.
+    #[arg(long, default_value_t = 2.0)]
+    pub warmup_seconds: f64,
+    /// Length of the raw-Zenoh measurement, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub raw_seconds: f64,
+    /// Length of the in-process ingest-core measurement, seconds of ingest time.
+    #[arg(long, default_value_t = 1.0)]
+    pub core_seconds: f64,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    // The workers' sessions open while the child is still starting: zenoh's warning that
+    // its scouting delay elapsed before the connection is expected here.
+    keyexprs::runtime::init_logging("warn,zenoh::net::runtime::orchestrator=error");
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    match cli.child {
+        Some(ChildRole::Learner(args)) => {
+            let summary = rt.block_on(learner::run(*args))?;
+            println!("{}", serde_json::to_string(&summary)?);
+            Ok(())
+        }
+        Some(ChildRole::RawSink(args)) => rt.block_on(raw_sink(args)),
+        None => rt.block_on(bench(cli.bench)),
+    }
+}
+
+/// Runs the three phases, prints the table and writes the JSON.
+async fn bench(a: BenchArgs) -> anyhow::Result<()> {
+    ensure!(
+        a.minutes > 0.0 && a.raw_seconds > 0.0 && a.core_seconds > 0.0,
+        "durations must be positive"
+    );
+    ensure!(
+        a.workers >= 1 && a.batch >= 1 && a.window >= 1,
+        "--workers, --batch and --window must be at least 1"
+    );
+    let env_hash = EnvArgs::default().spec()?.fingerprint();
+    let dir = TempDir(std::env::temp_dir().join(format!("bench-ingest-{}", std::process::id())));
+    std::fs::create_dir_all(&dir.0)?;
+    let bytes = payload_bytes(a.batch, env_hash)?;
+    eprintln!(
+        "[1/3] ingest core: Ingestor::ingest in this process, {:.1} s",
+        a.core_seconds
+    );
+    let core = tokio::task::block_in_place(|| {
+        ingest_core::ingest_core(a.batch, env_hash, a.core_seconds)
+    })?;
+    eprintln!(
+        "[2/3] learner soak: {} workers -> learner child (sc_rmax), {:.2} min after {:.1} s warm-up",
+        a.workers, a.minutes, a.warmup_seconds
+    );
+    let soak = learner_soak(&a, env_hash, &dir.0).await?;
+    eprintln!(
+        "[3/3] raw zenoh: {} workers -> counting sink, {:.1} s",
+        a.workers, a.raw_seconds
+    );
+    let raw = raw_zenoh(&a, env_hash, &dir.0).await?;
+
+    let raw_tps = raw.messages_per_s * a.batch as f64;
+    let ratio = soak.transitions_per_s / raw_tps;
+    let lat = &soak.latencies;
+    let (p50, p99, max) = (lat.quantile(0.5), lat.quantile(0.99), lat.max_ms);
+    let meets = soak.transitions_per_s >= BAR_TRANSITIONS_PER_S;
+    let rows: Vec<(&str, String)> = vec![
+        (
+            "batch",
+            format!("{} transitions, {bytes} B payload", a.batch),
+        ),
+        (
+            "workers",
+            format!(
+                "{} (window {} batches, acks every {} ms)",
+                a.workers, a.window, a.ack_interval_ms
+            ),
+        ),
+        (
+            "ingest core (no transport)",
+            format!("{:.2} M transitions/s", core / 1e6),
+        ),
+        (
+            "learner ingest over zenoh",
+            format!(
+                "{:.2} M transitions/s over {:.1} s [{}: bar {:.0} M/s]",
+                soak.transitions_per_s / 1e6,
+                soak.window_s,
+                if meets { "PASS" } else { "FAIL" },
+                BAR_TRANSITIONS_PER_S / 1e6
+            ),
+        ),
+        (
+            "  while planning",
+            format!(
+                "{} policies ({:.1}/s), last v{}",
+                soak.policies_published,
+                soak.policies_published as f64 / soak.window_s,
+                soak.final_policy_version
+            ),
+        ),
+        (
+            "raw zenoh put/subscribe",
+            format!(
+                "{:.2} M transitions/s ({:.0} msg/s, {:.2} GB/s)",
+                raw_tps / 1e6,
+                raw.messages_per_s,
+                raw.bytes_per_s / 1e9
+            ),
+        ),
+        ("learner / raw", format!("{ratio:.3}")),
+        (
+            "policy latency",
+            format!(
+                "p50 {p50:.3} ms  p99 {p99:.3} ms  max {max:.3} ms  ({} samples)",
+                lat.n
+            ),
+        ),
+        (
+            "learner RSS",
+            format!(
+                "idle {:.1}  start {:.1}  end {:.1}  max {:.1} MiB",
+                soak.rss_idle_mb, soak.rss_start_mb, soak.rss_end_mb, soak.rss_max_mb
+            ),
+        ),
+        (
+            "transitions published",
+            format!("{} (all folded once, 0 rejected)", soak.published),
+        ),
+    ];
+    for (k, v) in &rows {
+        println!("{k:<28} {v}");
+    }
+    if soak.untimestamped > 0 {
+        println!(
+            "warning: {} policies arrived without a timestamp",
+            soak.untimestamped
+        );
+    }
+    let out = json!({
+        "transitions_per_s": soak.transitions_per_s,
+        "raw_zenoh_transitions_per_s": raw_tps,
+        "ingest_over_raw_ratio": ratio,
+        "latency_p50_ms": p50,
+        "latency_p99_ms": p99,
+        "latency_max_ms": max,
+        "latency_samples": lat.n,
+        "rss_start_mb": soak.rss_start_mb,
+        "rss_end_mb": soak.rss_end_mb,
+        "rss_idle_mb": soak.rss_idle_mb,
+        "rss_max_mb": soak.rss_max_mb,
+        "ingest_core_transitions_per_s": core,
+        "raw_zenoh_messages_per_s": raw.messages_per_s,
+        "raw_zenoh_bytes_per_s": raw.bytes_per_s,
+        "learner_messages_per_s": soak.transitions_per_s / a.batch as f64,
+        "policies_published": soak.policies_published,
+        "policies_per_s": soak.policies_published as f64 / soak.window_s,
+        "transitions_published": soak.published,
+        "bar_transitions_per_s": BAR_TRANSITIONS_PER_S,
+        "meets_bar": meets,
+        "minutes": a.minutes,
+        "window_s": soak.window_s,
+        "workers": a.workers,
+        "batch_transitions": a.batch,
+        "batch_bytes": bytes,
+        "window_batches": a.window,
+        "ack_interval_ms": a.ack_interval_ms,
+        "what": "transitions_per_s: sim transitions folded by the real learner node (child process, sc_rmax on the 16x16 grid, EM + planning on the default cadence) per second of its uptime after the warm-up, fed over loopback Zenoh by `workers` peer sessions publishing TransitionBatch payloads of `batch_transitions` with ack-window flow control; raw_zenoh_*: the same payloads unthrottled to a child whose subscriber only counts; latency: Zenoh HLC timestamp of the learner's policy put to decode at each worker, during the soak; rss: learner child VmRSS (MiB) before load (idle), after the warm-up (start), at the end of the soak (end), max over the soak; ingest_core: Ingestor::ingest alone in-process on 1024 fresh payloads per round",
+    });
+    if let Some(path) = &a.json {
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,164 @@
+//! The per-batch path: decode, check, de-duplicate against the run's ledger, fold.
+
+use super::ledger::Admission;
+use super::reject::{check_header, check_transitions, Reject};
+use super::state::IngestState;
+use agents::model::{RamError, RamSpec};
+use keyexprs::{decode, Ack, CodecError, Source, TransitionBatch, WorkerLag};
+use serde::{Deserialize, Serialize};
+
+/// What happened to an accepted payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IngestOutcome {
+    /// Folded into the counts.
+    Folded {
+        /// Sim or real.
+        source: Source,
+        /// How many transitions.
+        transitions: usize,
+    },
+    /// Already folded before: dropped.
+    Duplicate,
+}
+
+/// What the ingestor checks batches against.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IngestConfig {
+    /// The learner's fleet.
+    pub fleet: String,
+    /// The learner's env-spec hash.
+    pub env_hash: u64,
+    /// The model's sizes.
+    pub spec: RamSpec,
+}
+
+/// Folds batches into an [`IngestState`].
+#[derive(Debug, Clone)]
+pub struct Ingestor {
+    cfg: IngestConfig,
+    state: IngestState,
+    published_version: u64,
+}
+
+impl Ingestor {
+    /// An ingestor with empty counts.
+    pub fn new(cfg: IngestConfig) -> Self {
+        let state = IngestState::new(cfg.spec);
+        Ingestor {
+            cfg,
+            state,
+            published_version: 0,
+        }
+    }
+
+    /// Resumes from a checkpointed state (its tables must have the config's sizes).
+    pub fn resume(cfg: IngestConfig, state: IngestState) -> Result<Self, RamError> {
+        cfg.spec.check_same(state.sim.spec())?;
+        cfg.spec.check_same(state.real.spec())?;
+        Ok(Ingestor {
+            cfg,
+            state,
+            published_version: 0,
+        })
+    }
+
+    /// The counts, counters and ledgers.
+    pub fn state(&self) -> &IngestState {
+        &self.state
+    }
+
+    /// Tells the ingestor the latest published policy version (for the lag statistics).
+    pub fn set_published_version(&mut self, v: u64) {
+        self.published_version = v;
+    }
+
+    /// Decodes, checks and folds one payload. Rejections are counted here.
+    pub fn ingest(&mut self, payload: &[u8]) -> Result<IngestOutcome, Reject> {
+        let out = self.try_ingest(payload);
+        if let Err(e) = &out {
+            e.count(&mut self.state.rejected);
+        }
+        out
+    }
+
+    fn try_ingest(&mut self, payload: &[u8]) -> Result<IngestOutcome, Reject> {
+        let batch: TransitionBatch = decode(payload).map_err(|e| match e {
+            CodecError::WrongSchema { got, .. } => Reject::WrongSchema { got },
+            CodecError::Malformed(m) => Reject::Malformed(m),
+        })?;
+        check_header(&batch, &self.cfg)?;
+        let ledger = self
+            .state
+            .workers
+            .get(batch.worker_id.as_ref())
+            .and_then(|w| w.runs.get(&batch.run_id));
+        match ledger.map_or(Admission::New, |l| l.admit(batch.seq, batch.low_water)) {
+            Admission::New => {}
+            Admission::Duplicate => {
+                // The sender resends because it missed an ack: send it again.
+                if let Some(book) = self.state.workers.get_mut(batch.worker_id.as_ref()) {
+                    book.ack_due = true;
+                }
+                self.state.duplicates += 1;
+                return Ok(IngestOutcome::Duplicate);
+            }
+            Admission::TooFarAhead => {
+                return Err(Reject::invalid(
+                    &batch,
+                    format!(
+                        "seq {} too far past the first unacknowledged one",
+                        batch.seq
+                    ),
+                ))
+            }
+        }
+        // The whole batch is checked before any of it is folded.
+        check_transitions(&batch, &self.cfg)?;
+        let (table, folded) = match batch.source {
+            Source::Sim => (&mut self.state.sim, &mut self.state.sim_transitions),
+            Source::Real => (&mut self.state.real, &mut self.state.real_transitions),
+        };
+        for t in batch.transitions.iter() {
+            table
+                .observe(&t, 1.0)
+                .map_err(|e| Reject::invalid(&batch, e.to_string()))?;
+        }
+        let n = batch.transitions.len();
+        *folded += n as u64;
+        self.state.batches += 1;
+        let book = match self.state.workers.get_mut(batch.worker_id.as_ref()) {
+            Some(b) => b,
+            None => self
+                .state
+                .workers
+                .entry(batch.worker_id.to_string())
+                .or_default(),
+        };
+        book.runs
+            .entry(batch.run_id)
+            .or_default()
+            .record(batch.seq, batch.low_water, n as u64);
+        book.lag
+            .add(self.published_version.saturating_sub(batch.policy_version));
+        book.ack_due = true;
+        Ok(IngestOutcome::Folded {
+            source: batch.source,
+            transitions: n,
+        })
+    }
+
+    /// The acknowledgements due since the last call (one per worker with new batches).
+    pub fn take_acks(&mut self) -> Vec<Ack> {
+        self.state.take_acks(&self.cfg.fleet)
+    }
+
+    /// Transitions folded per worker (over all its runs), sorted by worker id.
+    pub fn worker_transitions(&self) -> Vec<(String, u64)> {
+        self.state.worker_transitions()
+    }
+
+    /// Per-worker policy lag, sorted by worker id.
+    pub fn lag(&self) -> Vec<WorkerLag> {
+        self.state.lag()
+    }
+}

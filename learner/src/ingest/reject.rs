@@ -1,0 +1,105 @@
+//! Validation: why a batch is refused, the checks that refuse it, and the counter of each
+//! kind of refusal.
+
+use super::IngestConfig;
+use keyexprs::{RejectCounts, TransitionBatch, SCHEMA_VERSION};
+use thiserror::Error;
+
+/// Why a batch was refused. Each kind has its own counter in [`RejectCounts`].
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum Reject {
+    /// The payload does not decode.
+    #[error("malformed batch: {0}")]
+    Malformed(String),
+    /// Another schema version.
+    #[error("batch of schema version {got}, expected {SCHEMA_VERSION}")]
+    WrongSchema {
+        /// The version it carries.
+        got: u16,
+    },
+    /// Drawn from another environment spec.
+    #[error("batch with env-spec hash {got:#018x}, expected {expected:#018x}")]
+    WrongEnvHash {
+        /// The hash it carries.
+        got: u64,
+        /// The learner's.
+        expected: u64,
+    },
+    /// From another fleet.
+    #[error("batch of fleet {got:?}, expected {expected:?}")]
+    WrongFleet {
+        /// The fleet it names.
+        got: String,
+        /// The learner's.
+        expected: String,
+    },
+    /// Decodes but holds a bad transition or an impossible sequence number.
+    #[error("invalid batch from {worker}: {reason}")]
+    Invalid {
+        /// The sender.
+        worker: String,
+        /// What was wrong.
+        reason: String,
+    },
+}
+
+impl Reject {
+    /// Adds one to this kind's counter.
+    pub(super) fn count(&self, r: &mut RejectCounts) {
+        match self {
+            Reject::Malformed(_) => r.malformed += 1,
+            Reject::WrongSchema { .. } => r.wrong_schema += 1,
+            Reject::WrongEnvHash { .. } => r.wrong_env_hash += 1,
+            Reject::WrongFleet { .. } => r.wrong_fleet += 1,
+            Reject::Invalid { .. } => r.invalid += 1,
+        }
+    }
+
+    /// [`Reject::Invalid`] for `batch`'s sender.
+    pub(super) fn invalid(batch: &TransitionBatch, reason: String) -> Reject {
+        Reject::Invalid {
+            worker: batch.worker_id.to_string(),
+            reason,
+        }
+    }
+}
+
+/// Checks what a batch says about itself: schema version, fleet, env-spec hash, worker id.
+pub(super) fn check_header(batch: &TransitionBatch, cfg: &IngestConfig) -> Result<(), Reject> {
+    if batch.schema_version != SCHEMA_VERSION {
+        return Err(Reject::WrongSchema {
+            got: batch.schema_version,
+        });
+    }
+    if batch.fleet != cfg.fleet {
+        return Err(Reject::WrongFleet {
+            got: batch.fleet.to_string(),
+            expected: cfg.fleet.clone(),
+        });
+    }
+    if batch.env_hash != cfg.env_hash {
+        return Err(Reject::WrongEnvHash {
+            got: batch.env_hash,
+            expected: cfg.env_hash,
+        });
+    }
+    keyexprs::check_segment("worker id", &batch.worker_id)
+        .map_err(|e| Reject::invalid(batch, e.to_string()))
+}
+
+/// Checks every transition of a batch against the model's sizes.
+pub(super) fn check_transitions(batch: &TransitionBatch, cfg: &IngestConfig) -> Result<(), Reject> {
+    // The slow per-transition check runs only on a bad batch, for the message.
+    if batch.transitions.all_valid(&cfg.spec) {
+        return Ok(());
+    }
+    let first_bad = batch
+        .transitions
+        .iter()
+        .find_map(|t| t.validate(&cfg.spec).err())
+        .map_or_else(
+            || "a transition failed validation".to_owned(),
+            |e| e.to_string(),
+        );
+    Err(Reject::invalid(batch, first_bad))
+}

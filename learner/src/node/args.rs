@@ -1,0 +1,73 @@
+//! The learner's command-line options.
+
+use agents::envs::EnvArgs;
+use agents::learners::LearnerKind;
+use clap::Args;
+use keyexprs::runtime::ZenohArgs;
+use std::path::PathBuf;
+
+/// Options of the `learner` binary.
+#[derive(Debug, Clone, Args)]
+pub struct LearnerArgs {
+    /// Zenoh connection.
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    /// Environment (must match the workers').
+    #[command(flatten)]
+    pub env: EnvArgs,
+    /// Node id (`stats/learner/<id>`, `alive/learner/<id>`).
+    #[arg(long, default_value = "learner")]
+    pub id: String,
+    /// Agent: sc_rmax, rmax, or oracle (RAM-Rmax given the true types; grid only).
+    #[arg(long, default_value = "sc_rmax", value_parser = parse_kind)]
+    pub agent: LearnerKind,
+    /// Known-ness threshold m (samples per state-action, or per type-action for SC-Rmax).
+    #[arg(long, default_value_t = 10.0)]
+    pub m: f64,
+    /// SC-Rmax's number of types: `auto` learns it (a Chinese-restaurant prior over types,
+    /// `sc_rmax_auto`); a number K fixes it. Only read with `--agent sc_rmax`. `auto` is the
+    /// default because nobody knows how many terrains a site has.
+    #[arg(long, default_value = "auto")]
+    pub clusters: agents::learners::Clusters,
+    /// SC-Rmax's initialisation seed.
+    #[arg(long, default_value_t = 0)]
+    pub agent_seed: u64,
+    /// Value-iteration tolerance.
+    #[arg(long, default_value_t = 1e-4)]
+    pub vi_tolerance: f64,
+    /// Weight w of one real transition in the agent's counts (see `agents::model::SimToReal`):
+    /// n = min(1, c / N_sim) n_sim + w n_real per state-action.
+    #[arg(long, default_value_t = 2.0)]
+    pub real_weight: f64,
+    /// c: once a state-action has real samples, the most pseudo-counts its sim data still
+    /// contributes, so that c / w real samples weigh as much as all the sim ones (pairs without
+    /// real data keep all their sim counts). `inf` pools sim and real as n_sim + w n_real.
+    #[arg(long, default_value_t = 20.0)]
+    pub sim_prior_strength: f64,
+    /// Publish a new policy after this many new transitions...
+    #[arg(long, default_value_t = 2000)]
+    pub publish_every: u64,
+    /// ...or after this long (ms), whichever comes first (only when something changed).
+    #[arg(long, default_value_t = 250)]
+    pub publish_interval_ms: u64,
+    /// Checkpoint file: resumed from at start, written atomically on the ack cadence and at
+    /// shutdown.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Checkpoint (when --checkpoint is given) and acknowledge this often (ms).
+    #[arg(long, default_value_t = 500)]
+    pub ack_interval_ms: u64,
+    /// Stats period (ms).
+    #[arg(long, default_value_t = 500)]
+    pub stats_interval_ms: u64,
+    /// Stop after this many seconds [default: run until SIGINT/SIGTERM].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write the learning curve here (curve.csv each stats period, curve.svg).
+    #[arg(long, value_name = "DIR")]
+    pub curve: Option<PathBuf>,
+}
+
+fn parse_kind(s: &str) -> Result<LearnerKind, String> {
+    s.parse()
+}

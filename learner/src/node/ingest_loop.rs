@@ -1,0 +1,247 @@
+//! The ingest side: the subscriber whose callback only moves payloads into a channel, and
+//! the ingest thread that drains it into the [`Ingestor`] and runs the cadences (new
+//! policy, checkpoint + ack, stats).
+
+use super::args::LearnerArgs;
+use super::run::LearnerSummary;
+use super::shared::Shared;
+use crate::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
+use crate::curve::Curve;
+use crate::ingest::Ingestor;
+use crate::policy_maker::PolicyRequest;
+use agents::learners::AnyLearner;
+use agents::model::SimToReal;
+use anyhow::Context;
+use keyexprs::{encode, Ack, FleetKeys, LearnerStats, Role, WireMessage};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::bytes::ZBytes;
+use zenoh::pubsub::Subscriber;
+use zenoh::{Session, Wait};
+
+/// Subscribes to every worker's transitions; the callback only queues each payload, so it
+/// never blocks Zenoh's receive thread.
+pub(super) async fn subscribe(
+    session: &Session,
+    keys: &FleetKeys,
+) -> anyhow::Result<(Subscriber<()>, Receiver<ZBytes>)> {
+    let (batch_tx, batch_rx) = mpsc::channel::<ZBytes>();
+    let subscriber = session
+        .declare_subscriber(keys.all_transitions())
+        .callback(move |s| {
+            let _ = batch_tx.send(s.payload().clone());
+        })
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    Ok((subscriber, batch_rx))
+}
+
+/// The ingest thread's state.
+pub(super) struct IngestLoop {
+    pub(super) ingestor: Ingestor,
+    pub(super) rx: Receiver<ZBytes>,
+    /// Requests to the policy maker; `None` once it is told to stop.
+    pub(super) maker_tx: Option<Sender<PolicyRequest>>,
+    pub(super) session: Session,
+    pub(super) keys: FleetKeys,
+    pub(super) shared: Arc<Shared>,
+    pub(super) args: LearnerArgs,
+    pub(super) started: Instant,
+    pub(super) env_hash: u64,
+    /// `(batches, version)` at the last checkpoint.
+    pub(super) saved: (u64, u64),
+    /// The learning-curve writer (`--curve`).
+    pub(super) curve: Option<Curve>,
+}
+
+impl IngestLoop {
+    /// Ingests and runs the cadences until `stop` (then drains the channel) or until the
+    /// channel closes.
+    pub(super) fn run(mut self, stop: &AtomicBool) -> IngestLoop {
+        let publish_every = self.args.publish_every.max(1);
+        let publish_interval = Duration::from_millis(self.args.publish_interval_ms);
+        let ack_interval = Duration::from_millis(self.args.ack_interval_ms.max(1));
+        let stats_interval = Duration::from_millis(self.args.stats_interval_ms.max(1));
+        // A resumed learner makes a policy at once (its counts are all fresh), so late
+        // joiners get a policy right after a restart.
+        let mut requested_at = 0;
+        let mut last_request = Instant::now()
+            .checked_sub(publish_interval)
+            .unwrap_or_else(Instant::now);
+        let (mut last_ack, mut last_stats) = (Instant::now(), Instant::now());
+        let mut stats_at = self.total();
+        loop {
+            match self.rx.recv_timeout(Duration::from_millis(5)) {
+                Ok(payload) => self.ingest(&payload),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            if stop.load(Ordering::Acquire) {
+                while let Ok(payload) = self.rx.try_recv() {
+                    self.ingest(&payload);
+                }
+                break;
+            }
+            let version = self.shared.version.load(Ordering::Acquire);
+            self.ingestor.set_published_version(version);
+            let total = self.total();
+            let fresh = total.saturating_sub(requested_at);
+            let due =
+                fresh >= publish_every || (fresh > 0 && last_request.elapsed() >= publish_interval);
+            if due && self.shared.maker_idle.load(Ordering::Acquire) {
+                if let Err(e) = self.request_policy() {
+                    tracing::error!("cannot hand counts to the policy maker: {e:#}");
+                }
+                requested_at = total;
+                last_request = Instant::now();
+            }
+            if last_ack.elapsed() >= ack_interval {
+                last_ack = Instant::now();
+                let agent = self
+                    .shared
+                    .agent
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .clone();
+                if let Err(e) = self.durable_ack(version, agent) {
+                    tracing::error!("checkpoint failed, acknowledgements held back: {e:#}");
+                }
+            }
+            if last_stats.elapsed() >= stats_interval {
+                let rate =
+                    total.saturating_sub(stats_at) as f64 / last_stats.elapsed().as_secs_f64();
+                last_stats = Instant::now();
+                stats_at = total;
+                self.publish_stats(rate);
+            }
+        }
+        self
+    }
+
+    /// Sim plus real transitions folded.
+    pub(super) fn total(&self) -> u64 {
+        let s = self.ingestor.state();
+        s.sim_transitions + s.real_transitions
+    }
+
+    fn ingest(&mut self, payload: &ZBytes) {
+        if let Err(e) = self.ingestor.ingest(&payload.to_bytes()) {
+            tracing::warn!("rejected a batch: {e}");
+        }
+    }
+
+    fn request_policy(&mut self) -> anyhow::Result<()> {
+        let Some(tx) = &self.maker_tx else {
+            return Ok(());
+        };
+        let s = self.ingestor.state();
+        let req = PolicyRequest {
+            counts: SimToReal {
+                prior_strength: self.args.sim_prior_strength,
+                real_weight: self.args.real_weight,
+            }
+            .merge(&s.sim, &s.real)?,
+            sim_transitions: s.sim_transitions,
+            real_transitions: s.real_transitions,
+        };
+        self.shared.maker_idle.store(false, Ordering::Release);
+        tx.send(req)
+            .map_err(|_| anyhow::anyhow!("policy-maker thread gone"))
+    }
+
+    /// Checkpoints (when configured and something changed), then sends the acks due.
+    pub(super) fn durable_ack(
+        &mut self,
+        version: u64,
+        agent: Option<AnyLearner>,
+    ) -> anyhow::Result<()> {
+        if let Some(path) = &self.args.checkpoint {
+            let mark = (self.ingestor.state().batches, version);
+            if mark != self.saved {
+                Checkpoint {
+                    format: CHECKPOINT_FORMAT,
+                    fleet: self.args.zenoh.fleet.clone(),
+                    env_hash: self.env_hash,
+                    version,
+                    ingest: self.ingestor.state().clone(),
+                    agent,
+                }
+                .save(path)
+                .with_context(|| format!("writing {}", path.display()))?;
+                self.saved = mark;
+            }
+        }
+        for ack in self.ingestor.take_acks() {
+            self.send_ack(&ack);
+        }
+        Ok(())
+    }
+
+    fn send_ack(&self, ack: &Ack) {
+        let sent = self
+            .keys
+            .ack(&ack.worker_id)
+            .map_err(anyhow::Error::from)
+            .and_then(|key| Ok((key, encode(ack)?)))
+            .and_then(|(key, bytes)| {
+                self.session
+                    .put(key, bytes)
+                    .encoding(Ack::ENCODING)
+                    .wait()
+                    .map_err(anyhow::Error::from_boxed)
+            });
+        if let Err(e) = sent {
+            tracing::warn!("acknowledging {} failed: {e:#}", ack.worker_id);
+        }
+    }
+
+    fn stats(&self, rate: f64) -> LearnerStats {
+        let s = self.ingestor.state();
+        LearnerStats {
+            id: self.args.id.clone(),
+            agent: self.args.agent.name().to_owned(),
+            uptime_s: self.started.elapsed().as_secs_f64(),
+            policy_version: self.shared.version.load(Ordering::Acquire),
+            sim_transitions: s.sim_transitions,
+            real_transitions: s.real_transitions,
+            transitions_per_s: rate,
+            known_fraction: f64::from_bits(self.shared.known_fraction_bits.load(Ordering::Acquire)),
+            n_types: self.shared.n_types.load(Ordering::Acquire) as u32,
+            batches: s.batches,
+            duplicates: s.duplicates,
+            rejected: s.rejected,
+            lag: self.ingestor.lag(),
+        }
+    }
+
+    /// Publishes the stats (and records them on the learning curve).
+    pub(super) fn publish_stats(&self, rate: f64) {
+        let stats = self.stats(rate);
+        if let Some(Err(e)) = self.curve.as_ref().map(|c| c.record(&stats)) {
+            tracing::warn!("writing the learning curve failed: {e:#}");
+        }
+        match self.keys.stats(Role::Learner, &self.args.id) {
+            Ok(key) => keyexprs::runtime::publish_stats(&self.session, &key, &stats),
+            Err(e) => tracing::warn!("publishing stats failed: {e}"),
+        }
+    }
+
+    /// What the learner prints when it stops, at policy `version`.
+    pub(super) fn summary(&self, version: u64) -> LearnerSummary {
+        let s = self.ingestor.state();
+        LearnerSummary {
+            event: "summary",
+            policy_version: version,
+            sim_transitions: s.sim_transitions,
+            real_transitions: s.real_transitions,
+            sim_count_total: s.sim.total(),
+            batches: s.batches,
+            duplicates: s.duplicates,
+            rejected: s.rejected,
+            per_worker: self.ingestor.worker_transitions().into_iter().collect(),
+            lag: self.ingestor.lag(),
+        }
+    }
+}

@@ -1,0 +1,180 @@
+//! The learner's lifetime: check the options, build or resume the ingestor and the agent,
+//! open the session, wire the threads, wait for the stop, shut down in order.
+
+use super::args::LearnerArgs;
+use super::ingest_loop::{self, IngestLoop};
+use super::serving;
+use super::shared::Shared;
+use crate::checkpoint::Checkpoint;
+use crate::curve::Curve;
+use crate::ingest::{IngestConfig, Ingestor};
+use crate::policy_maker::{PolicyMaker, PolicyRequest};
+use agents::learners::{AnyLearner, LearnerKind, LearnerParams};
+use agents::planning::ValueIteration;
+use anyhow::Context;
+use keyexprs::runtime::wait_for_stop;
+use keyexprs::{FleetKeys, RejectCounts, Role, WorkerLag};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// What the learner prints on stdout when it stops.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnerSummary {
+    /// Always `"summary"`.
+    pub event: &'static str,
+    /// The last published version.
+    pub policy_version: u64,
+    /// Sim transitions in the counts.
+    pub sim_transitions: u64,
+    /// Real transitions in the counts.
+    pub real_transitions: u64,
+    /// Sum of the sim count table (equals `sim_transitions`).
+    pub sim_count_total: f64,
+    /// Batches folded.
+    pub batches: u64,
+    /// Duplicates dropped.
+    pub duplicates: u64,
+    /// Rejections by kind.
+    pub rejected: RejectCounts,
+    /// Transitions folded per worker.
+    pub per_worker: BTreeMap<String, u64>,
+    /// Policy lag per worker.
+    pub lag: Vec<WorkerLag>,
+}
+
+/// Runs the learner until SIGINT/SIGTERM or `--duration`.
+pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
+    let started = Instant::now();
+    let keys = FleetKeys::new(&args.zenoh.fleet)?;
+    keyexprs::check_segment("node id", &args.id)?;
+    agents::model::check_weight(args.real_weight).context("--real-weight")?;
+    if args.sim_prior_strength.is_nan() || args.sim_prior_strength <= 0.0 {
+        anyhow::bail!("--sim-prior-strength must be positive (inf for plain pooling)");
+    }
+    let spec = args.env.spec()?;
+    let env_hash = spec.fingerprint();
+    let cfg = IngestConfig {
+        fleet: args.zenoh.fleet.clone(),
+        env_hash,
+        spec: *spec.ram.spec(),
+    };
+    let params = LearnerParams {
+        m: args.m,
+        // SC-Rmax's K comes from --clusters just below; the other agents have no K.
+        n_types: 1,
+        seed: args.agent_seed,
+        vi: ValueIteration {
+            tolerance: args.vi_tolerance,
+            ..ValueIteration::default()
+        },
+    };
+    let params = match args.agent {
+        LearnerKind::ScRmax => {
+            let (kind, params) = args.clusters.sc_rmax(params);
+            args.agent = kind;
+            params
+        }
+        _ => params,
+    };
+    let resumed = match &args.checkpoint {
+        Some(p) => Checkpoint::load(p)?,
+        None => None,
+    };
+    let (ingestor, last_version, agent) = match resumed {
+        Some(c) => {
+            anyhow::ensure!(
+                c.fleet == cfg.fleet && c.env_hash == env_hash,
+                "checkpoint is of fleet {:?} env hash {:#x}, this learner runs fleet {:?} env hash {env_hash:#x}",
+                c.fleet,
+                c.env_hash,
+                cfg.fleet
+            );
+            let agent = match c.agent {
+                Some(a) if agents::learners::Learner::name(&a) == args.agent.name() => a,
+                _ => new_agent(&args, &spec, &params)?,
+            };
+            tracing::info!(
+                version = c.version,
+                sim = c.ingest.sim_transitions,
+                real = c.ingest.real_transitions,
+                "resumed from checkpoint"
+            );
+            (Ingestor::resume(cfg, c.ingest)?, c.version, agent)
+        }
+        None => (Ingestor::new(cfg), 0, new_agent(&args, &spec, &params)?),
+    };
+
+    let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
+    let shared = Arc::new(Shared::new(last_version));
+    let (publisher, answering) = serving::declare(&session, &keys, &shared).await?;
+    let (subscriber, batch_rx) = ingest_loop::subscribe(&session, &keys).await?;
+
+    // Declared last: a visible token means the subscriber and the queryable are up.
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive(Role::Learner, &args.id)?)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    let (maker_tx, maker_rx) = mpsc::channel::<PolicyRequest>();
+    let maker = PolicyMaker::new(agent, last_version, args.zenoh.fleet.clone(), env_hash);
+    let keep_agent = args.checkpoint.is_some();
+    let making =
+        serving::spawn_policy_maker(maker, maker_rx, publisher, shared.clone(), keep_agent)?;
+    let curve = match &args.curve {
+        Some(dir) => Some(Curve::start(&session, &keys, dir).await?),
+        None => None,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let ingest = IngestLoop {
+        ingestor,
+        rx: batch_rx,
+        maker_tx: Some(maker_tx),
+        session: session.clone(),
+        keys: keys.clone(),
+        shared: shared.clone(),
+        args: args.clone(),
+        started,
+        env_hash,
+        saved: (u64::MAX, u64::MAX),
+        curve,
+    };
+    let ingesting = {
+        let stop = stop.clone();
+        tokio::task::spawn_blocking(move || ingest.run(&stop))
+    };
+    tracing::info!(agent = args.agent.name(), env_hash = %format!("{env_hash:#x}"), "learner up");
+    wait_for_stop(args.duration).await;
+    stop.store(true, Ordering::Release);
+    let mut ingest = ingesting.await.context("ingest thread panicked")?;
+    subscriber
+        .undeclare()
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    ingest.maker_tx = None;
+    let maker = making
+        .join()
+        .map_err(|_| anyhow::anyhow!("policy-maker thread panicked"))?;
+    ingest.durable_ack(maker.version(), Some(maker.agent().clone()))?;
+    ingest.publish_stats(ingest.total() as f64 / started.elapsed().as_secs_f64());
+    if let Some(c) = &ingest.curve {
+        c.plot()?;
+    }
+    answering.abort();
+    let summary = ingest.summary(maker.version());
+    session.close().await.map_err(anyhow::Error::from_boxed)?;
+    Ok(summary)
+}
+
+fn new_agent(
+    args: &LearnerArgs,
+    spec: &agents::model::EnvSpec,
+    params: &LearnerParams,
+) -> anyhow::Result<AnyLearner> {
+    let types = args.env.true_types()?;
+    AnyLearner::new(args.agent, spec, params, types.as_deref())
+        .with_context(|| format!("building agent {}", args.agent.name()))
+}

@@ -1,0 +1,258 @@
+//! The control loop's inputs: the shared state it reads ([`Inputs`]) and everything that
+//! writes it.
+//!
+//! - **Zenoh** (callbacks, never blocking): `policy` and a `policy/latest` query at start (a
+//!   policy is taken when its fleet, env-spec hash and sizes match and it is not older than
+//!   the one held), `cmd/estop`, `pose/<id>` (when the pose comes from Zenoh), and the
+//!   learner's liveliness (for the courier's resends). Bad payloads are counted in
+//!   `bad_inputs` and logged.
+//! - **Local e-stop**: SIGUSR1 engages, SIGUSR2 releases; the e-stop file is polled every
+//!   2 ms by its own thread. Both ring the loop's [`Doorbell`].
+
+use crate::config::{BridgeConfig, PoseSourceKind};
+use crate::mdp::Pose2;
+use anyhow::Context;
+use keyexprs::runtime::{fetch_latest_policy, LearnerPresence};
+use keyexprs::{from_json, EStop, FleetKeys, Policy, PolicyGate, PoseMsg, SCHEMA_VERSION};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::pubsub::Subscriber;
+use zenoh::Session;
+
+/// Wakes the control loop between ticks.
+#[derive(Debug, Default)]
+pub struct Doorbell {
+    rung: Mutex<bool>,
+    cv: Condvar,
+}
+
+impl Doorbell {
+    /// Wakes the loop.
+    pub fn ring(&self) {
+        *self.rung.lock().unwrap_or_else(|e| e.into_inner()) = true;
+        self.cv.notify_all();
+    }
+
+    /// Sleeps until `deadline` or a ring; returns whether it was rung.
+    pub(crate) fn wait_until(&self, deadline: Instant) -> bool {
+        let mut rung = self.rung.lock().unwrap_or_else(|e| e.into_inner());
+        loop {
+            if *rung {
+                *rung = false;
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            rung = self
+                .cv
+                .wait_timeout(rung, deadline - now)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+    }
+}
+
+/// A policy and when it arrived.
+#[derive(Debug, Clone)]
+pub struct HeldPolicy {
+    pub policy: Arc<Policy>,
+    /// When the bridge received it.
+    pub received: Instant,
+}
+
+/// What the Zenoh callbacks, the signal handlers and the courier tell the loop.
+#[derive(Debug, Default)]
+pub struct Inputs {
+    policy: Mutex<Option<HeldPolicy>>,
+    pose: Mutex<Option<(Pose2, Instant)>>,
+    /// E-stop from the `cmd/estop` key.
+    pub estop_remote: AtomicBool,
+    /// E-stop from SIGUSR1 (released by SIGUSR2).
+    pub estop_signal: AtomicBool,
+    /// E-stop from the e-stop file.
+    pub estop_file: AtomicBool,
+    /// The journal cannot take another record.
+    pub journal_full: AtomicBool,
+    /// Stop the loop (venting).
+    pub stop: AtomicBool,
+    /// Malformed or unusable inputs ignored.
+    pub bad_inputs: AtomicU64,
+    /// Wakes the loop.
+    pub doorbell: Doorbell,
+}
+
+impl Inputs {
+    /// Takes `p` if it is newer than the held policy.
+    pub fn offer_policy(&self, p: Policy) {
+        let mut held = self.policy.lock().unwrap_or_else(|e| e.into_inner());
+        let newer = held.as_ref().is_none_or(|h| p.version >= h.policy.version);
+        if newer {
+            *held = Some(HeldPolicy {
+                policy: Arc::new(p),
+                received: Instant::now(),
+            });
+        }
+    }
+
+    /// The newest acceptable policy, if any.
+    pub fn held_policy(&self) -> Option<HeldPolicy> {
+        self.policy
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
+    /// Sets the latest pose, taken now.
+    pub fn set_pose(&self, pose: Pose2) {
+        *self.pose.lock().unwrap_or_else(|e| e.into_inner()) = Some((pose, Instant::now()));
+    }
+
+    /// The latest pose and when it was taken, if any.
+    pub fn latest_pose(&self) -> Option<(Pose2, Instant)> {
+        *self.pose.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Engages or releases an e-stop flag, waking the loop on a change.
+    pub fn set_estop(&self, flag: &AtomicBool, engaged: bool) {
+        if flag.swap(engaged, Ordering::AcqRel) != engaged {
+            self.doorbell.ring();
+        }
+    }
+
+    /// Whether a local e-stop (signal or file) is engaged.
+    pub(crate) fn estop_local(&self) -> bool {
+        self.estop_signal.load(Ordering::Acquire) || self.estop_file.load(Ordering::Acquire)
+    }
+
+    /// Acts on `payload` if it is a policy that passes `gate`; counts and logs it otherwise.
+    pub fn offer_policy_payload(&self, gate: &PolicyGate, payload: &[u8]) {
+        match gate.admit(payload) {
+            Ok(p) => self.offer_policy(p),
+            Err(e) => self.bad_input(&e.to_string()),
+        }
+    }
+
+    fn bad_input(&self, what: &str) {
+        self.bad_inputs.fetch_add(1, Ordering::AcqRel);
+        tracing::warn!("ignoring a bad input: {what}");
+    }
+}
+
+/// The running input sources: held for the bridge's life.
+pub(crate) struct Listeners {
+    /// The Zenoh subscribers (dropping one ends it).
+    pub(crate) subscribers: Vec<Subscriber<()>>,
+    /// The learners' liveliness.
+    pub(crate) learners: LearnerPresence,
+}
+
+/// Subscribes to every Zenoh input, asks `policy/latest` once, and starts the local
+/// e-stop watchers.
+pub(crate) async fn listen(
+    session: &Session,
+    keys: &FleetKeys,
+    cfg: &BridgeConfig,
+    gate: PolicyGate,
+    inputs: &Arc<Inputs>,
+) -> anyhow::Result<Listeners> {
+    let mut subscribers = Vec::new();
+    {
+        let (inputs, gate) = (inputs.clone(), gate.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(keys.policy())
+                .callback(move |s| inputs.offer_policy_payload(&gate, &s.payload().to_bytes()))
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+        );
+    }
+    {
+        let inputs = inputs.clone();
+        subscribers.push(
+            session
+                .declare_subscriber(keys.estop())
+                .callback(move |s| match from_json::<EStop>(&s.payload().to_bytes()) {
+                    Ok(e) if e.schema_version == SCHEMA_VERSION => {
+                        tracing::warn!(engage = e.engage, reason = %e.reason, "remote e-stop");
+                        inputs.set_estop(&inputs.estop_remote, e.engage);
+                    }
+                    Ok(e) => inputs.bad_input(&format!("e-stop of schema {}", e.schema_version)),
+                    Err(e) => inputs.bad_input(&format!("e-stop: {e}")),
+                })
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+        );
+    }
+    if cfg.pose == PoseSourceKind::Zenoh {
+        let inputs = inputs.clone();
+        subscribers.push(
+            session
+                .declare_subscriber(keys.pose(&cfg.id)?)
+                .callback(
+                    move |s| match from_json::<PoseMsg>(&s.payload().to_bytes()) {
+                        Ok(p) if p.schema_version == SCHEMA_VERSION && p.is_finite() => inputs
+                            .set_pose(Pose2 {
+                                x: p.x,
+                                y: p.y,
+                                theta: p.theta,
+                            }),
+                        Ok(_) => inputs.bad_input("pose of another schema or not finite"),
+                        Err(e) => inputs.bad_input(&format!("pose: {e}")),
+                    },
+                )
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+        );
+    }
+    let (learners, learner_watch) = LearnerPresence::watch(session, keys)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    subscribers.push(learner_watch);
+    let offer = |bytes: &[u8]| inputs.offer_policy_payload(&gate, bytes);
+    if let Err(e) = fetch_latest_policy(session, keys, Duration::from_secs(1), offer).await {
+        tracing::warn!("policy/latest query failed: {e}");
+    }
+    spawn_local_estops(cfg, inputs)?;
+    Ok(Listeners {
+        subscribers,
+        learners,
+    })
+}
+
+/// SIGUSR1/SIGUSR2 and the e-stop file.
+fn spawn_local_estops(cfg: &BridgeConfig, inputs: &Arc<Inputs>) -> anyhow::Result<()> {
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut engage = signal(SignalKind::user_defined1()).context("SIGUSR1 handler")?;
+    let mut release = signal(SignalKind::user_defined2()).context("SIGUSR2 handler")?;
+    let i = inputs.clone();
+    tokio::spawn(async move {
+        loop {
+            tokio::select! {
+                Some(()) = engage.recv() => {
+                    tracing::warn!("SIGUSR1: local e-stop");
+                    i.set_estop(&i.estop_signal, true);
+                }
+                Some(()) = release.recv() => {
+                    tracing::warn!("SIGUSR2: local e-stop released");
+                    i.set_estop(&i.estop_signal, false);
+                }
+                else => break,
+            }
+        }
+    });
+    if let Some(path) = cfg.estop_file.clone() {
+        let i = inputs.clone();
+        std::thread::Builder::new()
+            .name("estop-file".into())
+            .spawn(move || {
+                while !i.stop.load(Ordering::Acquire) {
+                    i.set_estop(&i.estop_file, path.exists());
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            })?;
+    }
+    Ok(())
+}

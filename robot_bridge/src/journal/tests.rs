@@ -1,0 +1,124 @@
+//! The journal's crash-safety, bound and exactly-once tests.
+
+use super::*;
+use agents::model::Transition;
+use keyexprs::{encode, BatchStamp, PackedTransitions, RunAck, Source, SCHEMA_VERSION};
+
+pub(crate) fn batch_bytes(run_id: u64, seq: u64, n: usize) -> Vec<u8> {
+    let ts: Vec<Transition> = (0..n)
+        .map(|i| Transition {
+            state: (seq as u32) * 10 + i as u32,
+            action: 1,
+            outcome: 2,
+            reward: -0.01,
+        })
+        .collect();
+    let stamp = BatchStamp {
+        fleet: "f".into(),
+        env_hash: 9,
+        source: Source::Real,
+        worker_id: "pi".into(),
+        run_id,
+    };
+    encode(&stamp.batch(seq, 0, 1, PackedTransitions::from_transitions(&ts))).unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("journal-{name}-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&d);
+    d
+}
+
+fn ack(run_id: u64, hc: u64) -> Ack {
+    Ack {
+        schema_version: SCHEMA_VERSION,
+        fleet: "f".into(),
+        worker_id: "pi".into(),
+        runs: vec![RunAck {
+            run_id,
+            highest_contiguous_seq: hc,
+            transitions: 0,
+        }],
+    }
+}
+
+#[test]
+fn everything_survives_a_reopen_and_acks_free_segments() {
+    let dir = tmp("reopen");
+    let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+    for seq in 0..40 {
+        j.append(7, seq, 3, &batch_bytes(7, seq, 3)).unwrap();
+    }
+    let segs = fs::read_dir(&dir).unwrap().count();
+    assert!(segs > 2, "{segs} segments");
+    drop(j);
+    let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+    assert_eq!(j.counters.recovered_batches, 40);
+    assert_eq!(j.unacked_transitions(), 120);
+    assert_eq!(j.due(Instant::now(), Duration::from_secs(1000)).len(), 40);
+    j.ack(&ack(7, 39)).unwrap();
+    assert_eq!(j.unacked_batches(), 0);
+    assert_eq!(fs::read_dir(&dir).unwrap().count(), 0);
+    assert_eq!(j.bytes(), 0);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_torn_tail_is_cut_off_never_misread() {
+    let dir = tmp("torn");
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    for seq in 0..5 {
+        j.append(1, seq, 2, &batch_bytes(1, seq, 2)).unwrap();
+    }
+    drop(j);
+    let path = segment_path(&dir, 0);
+    let full = fs::read(&path).unwrap();
+    let record = RECORD_HEADER as usize + batch_bytes(1, 4, 2).len();
+    // Cut inside the last record at every possible byte: 4 batches come back, each intact.
+    for cut in 1..record {
+        fs::write(&path, &full[..full.len() - cut]).unwrap();
+        let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+        assert_eq!(j.counters.recovered_batches, 4, "cut {cut}");
+        assert_eq!(j.counters.torn_bytes, (record - cut) as u64, "cut {cut}");
+        let sent = j.due(Instant::now(), Duration::ZERO);
+        for (seq, p) in sent.iter().enumerate() {
+            assert_eq!(p, &batch_bytes(1, seq as u64, 2));
+        }
+        assert_eq!(
+            fs::metadata(&path).unwrap().len(),
+            (full.len() - record) as u64
+        );
+        drop(j);
+        fs::write(&path, &full).unwrap();
+    }
+    // A flipped payload byte in the last record: its CRC fails, it is cut.
+    let mut flipped = full.clone();
+    let last = flipped.len() - 3;
+    flipped[last] ^= 0x40;
+    fs::write(&path, &flipped).unwrap();
+    let j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    assert_eq!(j.counters.recovered_batches, 4);
+    assert_eq!(j.counters.torn_bytes, record as u64);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_bound_refuses_and_counts_never_drops() {
+    let dir = tmp("bound");
+    let mut j = Journal::open(&dir, 4096, 1024, false).unwrap();
+    let mut seq = 0;
+    while j.append(3, seq, 1, &batch_bytes(3, seq, 1)).is_ok() {
+        seq += 1;
+    }
+    assert!(j.bytes() <= 4096);
+    assert_eq!(j.counters.refused_appends, 1);
+    assert_eq!(j.unacked_batches(), seq);
+    assert!(matches!(
+        j.append(3, seq, 1, &batch_bytes(3, seq, 1)),
+        Err(JournalError::Full { .. })
+    ));
+    j.ack(&ack(3, seq / 2)).unwrap();
+    assert!(j.append(3, seq, 1, &batch_bytes(3, seq, 1)).is_ok());
+    assert_eq!(j.lowest_pending(3), Some(seq / 2 + 1));
+    fs::remove_dir_all(&dir).unwrap();
+}
