@@ -5,10 +5,9 @@
 
 use agents::model::Transition;
 use deploy::faults::Hostile;
-use keyexprs::{encode, PackedTransitions, Source, TransitionBatch, SCHEMA_VERSION};
+use keyexprs::{encode, BatchStamp, PackedTransitions, Source};
 use learner::{IngestConfig, Ingestor, Reject};
 use proptest::prelude::*;
-use std::borrow::Cow;
 use std::path::PathBuf;
 
 fn ingestor() -> Ingestor {
@@ -44,18 +43,16 @@ fn valid_batch(seq: u64, n: usize) -> Vec<u8> {
             reward: -0.01,
         })
         .collect();
-    encode(&TransitionBatch {
-        schema_version: SCHEMA_VERSION,
-        fleet: Cow::Borrowed(&t.fleet),
-        env_hash: t.env_hash,
-        source: Source::Sim,
-        worker_id: Cow::Borrowed("w0"),
-        run_id: 5,
-        seq,
-        low_water: 0,
-        policy_version: 0,
-        transitions: PackedTransitions::from_transitions(&ts),
-    })
+    encode(
+        &BatchStamp {
+            fleet: t.fleet.clone(),
+            env_hash: t.env_hash,
+            source: Source::Sim,
+            worker_id: "w0".into(),
+            run_id: 5,
+        }
+        .batch(seq, 0, 0, PackedTransitions::from_transitions(&ts)),
+    )
     .unwrap()
 }
 

@@ -4,8 +4,8 @@
 use agents::envs::{EnvArgs, Environment, GridWorld};
 use keyexprs::runtime::{free_port, ChildProc, ZenohArgs};
 use keyexprs::{
-    decode, encode, Ack, FleetKeys, LearnerStats, PackedTransitions, Policy, Role, Source,
-    TransitionBatch, SCHEMA_VERSION,
+    decode, encode, Ack, BatchStamp, FleetKeys, LearnerStats, PackedTransitions, Policy, Role,
+    Source, TransitionBatch, SCHEMA_VERSION,
 };
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
@@ -111,18 +111,15 @@ impl Rig {
         let ts: Vec<_> = (0..n)
             .map(|i| env.step((i % 4) as u16).transition)
             .collect();
-        TransitionBatch {
-            schema_version: SCHEMA_VERSION,
-            fleet: Cow::Owned(self.fleet.clone()),
+        BatchStamp {
+            fleet: self.fleet.clone(),
             env_hash: self.env_hash,
             source: Source::Sim,
-            worker_id: Cow::Borrowed("t0"),
+            worker_id: "t0".into(),
             run_id,
-            seq,
-            low_water: 0,
-            policy_version: 0,
-            transitions: PackedTransitions::from_transitions(&ts),
         }
+        .batch(seq, 0, 0, PackedTransitions::from_transitions(&ts))
+        .into_owned()
     }
 
     /// Sends [`Rig::batch`]`(run_id, seq, n)`.

@@ -12,7 +12,7 @@
 use super::cluster::{env, FLEET, SENDERS};
 use super::report::FaultReport;
 use agents::model::{RamSpec, Transition};
-use keyexprs::{encode, FleetKeys, PackedTransitions, Source, TransitionBatch, SCHEMA_VERSION};
+use keyexprs::{encode, BatchStamp, FleetKeys, PackedTransitions, Source, SCHEMA_VERSION};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::borrow::Cow;
@@ -100,22 +100,18 @@ impl Target {
         let mut ts: Vec<Transition> = (0..1 + rng.random_range(0..40))
             .map(|_| good(rng))
             .collect();
-        let mut b = TransitionBatch {
-            schema_version: SCHEMA_VERSION,
-            fleet: Cow::Borrowed(&self.fleet),
+        let stamp = BatchStamp {
+            fleet: self.fleet.clone(),
             env_hash: self.env_hash,
             source: if rng.random_bool(0.5) {
                 Source::Sim
             } else {
                 Source::Real
             },
-            worker_id: Cow::Owned(format!("hostile{}", rng.random_range(0..4))),
+            worker_id: format!("hostile{}", rng.random_range(0..4)),
             run_id: rng.next_u64(),
-            seq: 0,
-            low_water: 0,
-            policy_version: 0,
-            transitions: PackedTransitions::default(),
         };
+        let mut b = stamp.batch(0, 0, 0, PackedTransitions::default());
         match kind {
             Hostile::Garbage => {
                 let n = rng.random_range(0..512);

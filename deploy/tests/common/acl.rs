@@ -6,10 +6,9 @@ use super::{snakectl, Cluster};
 use agents::model::Transition;
 use keyexprs::runtime::{free_port, ChildProc};
 use keyexprs::{
-    encode, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch, SCHEMA_VERSION,
+    encode, BatchStamp, FleetKeys, PackedTransitions, Policy, Role, Source, SCHEMA_VERSION,
 };
 use rand::distr::{Alphanumeric, SampleString};
-use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -221,18 +220,16 @@ pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
         };
         FORGED_TRANSITIONS
     ];
-    encode(&TransitionBatch {
-        schema_version: SCHEMA_VERSION,
-        fleet: Cow::Borrowed(fleet),
-        env_hash: spec.fingerprint(),
-        source,
-        worker_id: Cow::Borrowed(worker),
-        run_id: 1,
-        seq: 0,
-        low_water: 0,
-        policy_version: 0,
-        transitions: PackedTransitions::from_transitions(&ts),
-    })
+    encode(
+        &BatchStamp {
+            fleet: fleet.into(),
+            env_hash: spec.fingerprint(),
+            source,
+            worker_id: worker.into(),
+            run_id: 1,
+        }
+        .batch(0, 0, 0, PackedTransitions::from_transitions(&ts)),
+    )
     .unwrap()
 }
 

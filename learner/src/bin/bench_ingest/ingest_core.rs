@@ -5,9 +5,8 @@ use crate::workers::grid_batches;
 use crate::FLEET;
 use agents::envs::EnvArgs;
 use anyhow::{bail, ensure};
-use keyexprs::{encode, Source, TransitionBatch, SCHEMA_VERSION};
+use keyexprs::{encode, BatchStamp, Source};
 use learner::{IngestConfig, IngestOutcome, Ingestor};
-use std::borrow::Cow;
 use std::time::{Duration, Instant};
 
 /// Phase 1: [`Ingestor::ingest`] alone, transitions per second of ingest time.
@@ -26,18 +25,16 @@ pub fn ingest_core(batch: usize, env_hash: u64, seconds: f64) -> anyhow::Result<
         // payloads fresh off the network are.
         let payloads = (0..1024u64)
             .map(|seq| {
-                encode(&TransitionBatch {
-                    schema_version: SCHEMA_VERSION,
-                    fleet: Cow::Borrowed(FLEET),
-                    env_hash,
-                    source: Source::Sim,
-                    worker_id: Cow::Borrowed("core"),
-                    run_id,
-                    seq,
-                    low_water: seq,
-                    policy_version: 0,
-                    transitions: pool[seq as usize % pool.len()].view(),
-                })
+                encode(
+                    &BatchStamp {
+                        fleet: FLEET.into(),
+                        env_hash,
+                        source: Source::Sim,
+                        worker_id: "core".into(),
+                        run_id,
+                    }
+                    .batch(seq, seq, 0, pool[seq as usize % pool.len()].view()),
+                )
             })
             .collect::<Result<Vec<_>, _>>()?;
         let started = Instant::now();

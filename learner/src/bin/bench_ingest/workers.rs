@@ -8,11 +8,10 @@ use agents::envs::{EnvArgs, Environment, GridWorld};
 use anyhow::{ensure, Context};
 use keyexprs::runtime::ZenohArgs;
 use keyexprs::{
-    decode, encode, from_json, Ack, FleetKeys, PackedTransitions, Policy, Source, TransitionBatch,
-    WireMessage, SCHEMA_VERSION,
+    decode, encode, from_json, Ack, BatchStamp, FleetKeys, PackedTransitions, Policy, Source,
+    TransitionBatch, WireMessage,
 };
 use serde::Deserialize;
-use std::borrow::Cow;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime};
@@ -157,6 +156,13 @@ impl Worker {
             );
             std::thread::sleep(Duration::from_millis(10));
         }
+        let stamp = BatchStamp {
+            fleet: FLEET.into(),
+            env_hash: self.env_hash,
+            source: Source::Sim,
+            worker_id: self.id.clone(),
+            run_id: self.run_id,
+        };
         let (mut seq, mut sent) = (0u64, 0u64);
         while !probe.stop.load(Ordering::Acquire) {
             let acked = self.acked_next.load(Ordering::Acquire);
@@ -165,18 +171,12 @@ impl Worker {
                 continue;
             }
             let transitions = &self.pool[seq as usize % self.pool.len()];
-            let payload = encode(&TransitionBatch {
-                schema_version: SCHEMA_VERSION,
-                fleet: Cow::Borrowed(FLEET),
-                env_hash: self.env_hash,
-                source: Source::Sim,
-                worker_id: Cow::Borrowed(&self.id),
-                run_id: self.run_id,
+            let payload = encode(&stamp.batch(
                 seq,
-                low_water: acked,
-                policy_version: self.policy_version.load(Ordering::Acquire),
-                transitions: transitions.view(),
-            })?;
+                acked,
+                self.policy_version.load(Ordering::Acquire),
+                transitions.view(),
+            ))?;
             publisher
                 .put(payload)
                 .wait()
@@ -312,17 +312,15 @@ pub async fn next_json<T: for<'a> Deserialize<'a>>(sub: &StatsSubscriber) -> any
 /// The encoded size of one worker batch.
 pub fn payload_bytes(batch: usize, env_hash: u64) -> anyhow::Result<usize> {
     let pool = grid_batches(0, batch)?;
-    Ok(encode(&TransitionBatch {
-        schema_version: SCHEMA_VERSION,
-        fleet: Cow::Borrowed(FLEET),
-        env_hash,
-        source: Source::Sim,
-        worker_id: Cow::Borrowed("bench-w0"),
-        run_id: keyexprs::new_run_id(),
-        seq: 1 << 20,
-        low_water: 1 << 20,
-        policy_version: 1 << 10,
-        transitions: pool[0].view(),
-    })?
+    Ok(encode(
+        &BatchStamp {
+            fleet: FLEET.into(),
+            env_hash,
+            source: Source::Sim,
+            worker_id: "bench-w0".into(),
+            run_id: keyexprs::new_run_id(),
+        }
+        .batch(1 << 20, 1 << 20, 1 << 10, pool[0].view()),
+    )?
     .len())
 }
