@@ -8,7 +8,7 @@ use agents::planning::{Backup, ValueIteration};
 mod common;
 
 use common::Cluster;
-use keyexprs::runtime::{free_port, ChildProc};
+use keyexprs::runtime::{free_port, ChildProc, ZenohArgs};
 use keyexprs::{decode, Ack, LearnerStats, Policy, Role};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -194,7 +194,7 @@ async fn snakectl_up_runs_watches_and_lists_a_cluster() {
     let mut up = ChildProc::spawn("up", exe, &args, &dir).unwrap();
     let client = |cmd: &[&str]| -> Vec<String> {
         let mut a: Vec<String> = cmd.iter().map(|s| s.to_string()).collect();
-        a.extend(["--fleet", "up", "--connect", &endpoint, "--mode", "client"].map(String::from));
+        a.extend(ZenohArgs::client_of("up", &endpoint).to_cli());
         a
     };
     std::thread::sleep(Duration::from_secs(3));

@@ -104,8 +104,13 @@ async fn render_draws_the_live_learners_type_map_and_refuses_a_wrong_env_or_no_l
     let terrain = Terrain::from_config(&SimConfig::default().terrain).unwrap();
     match agreement(&terrain, &cells) {
         Some(a) => {
-            assert_eq!(drawn["matched"].as_f64(), Some(a.matched));
-            assert_eq!(drawn["ari"].as_f64(), Some(a.ari));
+            // serde_json's default float parser may land one ulp off: compare to 1e-12.
+            let close = |key: &str, want: f64| {
+                let got = drawn[key].as_f64().unwrap_or(f64::NAN);
+                assert!((got - want).abs() < 1e-12, "{key}: {got} vs {want}");
+            };
+            close("matched", a.matched);
+            close("ari", a.ari);
         }
         None => assert!(drawn["matched"].is_null() && drawn["ari"].is_null()),
     }

@@ -235,29 +235,29 @@ mod tests {
     #[test]
     fn keys_follow_the_contract() {
         let k = FleetKeys::new("lab-1").unwrap();
-        assert_eq!(
+        let built = [
             k.transitions(Source::Sim, "w0").unwrap(),
-            "snake/lab-1/v1/transitions/sim/w0"
-        );
-        assert_eq!(
             k.transitions(Source::Real, "pi").unwrap(),
-            "snake/lab-1/v1/transitions/real/pi"
-        );
-        assert_eq!(k.policy(), "snake/lab-1/v1/policy");
-        assert_eq!(k.policy_latest(), "snake/lab-1/v1/policy/latest");
-        assert_eq!(
+            k.policy(),
+            k.policy_latest(),
             k.policy_latest_json(),
-            "snake/lab-1/v1/policy/latest?format=json"
-        );
-        assert_eq!(
             k.stats(Role::Learner, "l").unwrap(),
-            "snake/lab-1/v1/stats/learner/l"
-        );
-        assert_eq!(
             k.alive(Role::Watcher, "x").unwrap(),
-            "snake/lab-1/v1/alive/watcher/x"
-        );
-        assert_eq!(k.ack("w0").unwrap(), "snake/lab-1/v1/ack/w0");
+            k.ack("w0").unwrap(),
+        ];
+        let expected = [
+            "transitions/sim/w0",
+            "transitions/real/pi",
+            "policy",
+            "policy/latest",
+            "policy/latest?format=json",
+            "stats/learner/l",
+            "alive/watcher/x",
+            "ack/w0",
+        ];
+        for (key, tail) in built.iter().zip(expected) {
+            assert_eq!(key, &format!("snake/lab-1/v1/{tail}"));
+        }
         assert_eq!(
             FleetKeys::role_and_id("snake/lab-1/v1/alive/sim/w3"),
             Some((Role::Sim, "w3"))

@@ -52,22 +52,18 @@ impl Rig {
     /// The learner process (resuming from `checkpoint` if given), connected to this rig;
     /// its stdout goes to `<dir>/<name>.out`, its stderr to `<dir>/<name>.log`.
     fn spawn_learner(&self, name: &str, checkpoint: Option<&Path>) -> ChildProc {
-        let mut args: Vec<String> = [
-            "--fleet",
-            &self.fleet,
-            "--connect",
-            &self.endpoint,
-            "--mode",
-            "client",
-            "--publish-interval-ms",
-            "50",
-            "--ack-interval-ms",
-            "100",
-            "--stats-interval-ms",
-            "100",
-        ]
-        .map(str::to_owned)
-        .to_vec();
+        let mut args = ZenohArgs::client_of(&self.fleet, &self.endpoint).to_cli();
+        args.extend(
+            [
+                "--publish-interval-ms",
+                "50",
+                "--ack-interval-ms",
+                "100",
+                "--stats-interval-ms",
+                "100",
+            ]
+            .map(str::to_owned),
+        );
         if let Some(c) = checkpoint {
             args.push("--checkpoint".to_owned());
             args.push(c.display().to_string());

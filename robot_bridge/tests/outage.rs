@@ -31,9 +31,17 @@ fn finish(child: &mut ChildProc, within: Duration) -> serde_json::Value {
 }
 
 /// Spawns `exe args...` with its output in `<dir>/<name>.out` and `<dir>/<name>.log`.
-fn spawn(name: &str, exe: &Path, args: &[&str], dir: &Path) -> ChildProc {
-    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
-    ChildProc::spawn(name, exe, &args, dir).unwrap()
+/// `exe`, a client of the router at `endpoint` in `fleet`, with `args` after.
+fn spawn(
+    name: &str,
+    exe: &Path,
+    (fleet, endpoint): (&str, &str),
+    args: &[&str],
+    dir: &Path,
+) -> ChildProc {
+    let mut all = ZenohArgs::client_of(fleet, endpoint).to_cli();
+    all.extend(args.iter().map(|a| a.to_string()));
+    ChildProc::spawn(name, exe, &all, dir).unwrap()
 }
 
 fn sibling_binary(name: &str) -> PathBuf {
@@ -54,13 +62,8 @@ fn learner(name: &str, fleet: &str, endpoint: &str, ckpt: &Path, dir: &Path) -> 
     spawn(
         name,
         &sibling_binary("learner"),
+        (fleet, endpoint),
         &[
-            "--fleet",
-            fleet,
-            "--connect",
-            endpoint,
-            "--mode",
-            "client",
             "--env",
             "snake",
             "--publish-interval-ms",
@@ -109,13 +112,8 @@ async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
     let mut worker = spawn(
         "worker",
         &sibling_binary("sim-worker"),
+        (fleet, &endpoint),
         &[
-            "--fleet",
-            fleet,
-            "--connect",
-            &endpoint,
-            "--mode",
-            "client",
             "--env",
             "snake",
             "--envs",
@@ -144,13 +142,8 @@ async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
     let mut bridge = spawn(
         "bridge",
         Path::new(env!("CARGO_BIN_EXE_robot-bridge")),
+        (fleet, &endpoint),
         &[
-            "--fleet",
-            fleet,
-            "--connect",
-            &endpoint,
-            "--mode",
-            "client",
             "--config",
             &cfg.display().to_string(),
             "--drain-ms",

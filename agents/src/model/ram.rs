@@ -23,6 +23,11 @@ pub type ActionId = u16;
 /// Index of an outcome (a relocation).
 pub type OutcomeId = u16;
 
+/// `Some(i)` when `i < n`.
+fn in_range(i: usize, n: usize) -> Option<usize> {
+    (i < n).then_some(i)
+}
+
 /// The sizes of a relocation action model: `|S|`, `|A|`, `H = |O|`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct RamSpec {
@@ -37,41 +42,26 @@ pub struct RamSpec {
 impl RamSpec {
     /// Checks a state index.
     pub fn check_state(&self, s: StateId) -> Result<usize, RamError> {
-        let i = s as usize;
-        if i < self.n_states {
-            Ok(i)
-        } else {
-            Err(RamError::StateOutOfRange {
-                state: s,
-                n_states: self.n_states,
-            })
-        }
+        in_range(s as usize, self.n_states).ok_or(RamError::StateOutOfRange {
+            state: s,
+            n_states: self.n_states,
+        })
     }
 
     /// Checks an action index.
     pub fn check_action(&self, a: ActionId) -> Result<usize, RamError> {
-        let i = a as usize;
-        if i < self.n_actions {
-            Ok(i)
-        } else {
-            Err(RamError::ActionOutOfRange {
-                action: a,
-                n_actions: self.n_actions,
-            })
-        }
+        in_range(a as usize, self.n_actions).ok_or(RamError::ActionOutOfRange {
+            action: a,
+            n_actions: self.n_actions,
+        })
     }
 
     /// Checks an outcome index.
     pub fn check_outcome(&self, o: OutcomeId) -> Result<usize, RamError> {
-        let i = o as usize;
-        if i < self.n_outcomes {
-            Ok(i)
-        } else {
-            Err(RamError::OutcomeOutOfRange {
-                outcome: o,
-                n_outcomes: self.n_outcomes,
-            })
-        }
+        in_range(o as usize, self.n_outcomes).ok_or(RamError::OutcomeOutOfRange {
+            outcome: o,
+            n_outcomes: self.n_outcomes,
+        })
     }
 
     /// Flat index of `(s, a)` in an `S x A` table.

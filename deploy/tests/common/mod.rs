@@ -60,17 +60,7 @@ impl Cluster {
     /// `snakectl <cmd...> --fleet F --connect E --mode client <extra...>`.
     pub fn spawn(&self, name: &str, cmd: &[&str], extra: &[&str]) -> ChildProc {
         let mut args: Vec<String> = cmd.iter().map(|s| s.to_string()).collect();
-        args.extend(
-            [
-                "--fleet",
-                &self.fleet,
-                "--connect",
-                &self.endpoint,
-                "--mode",
-                "client",
-            ]
-            .map(String::from),
-        );
+        args.extend(ZenohArgs::client_of(&self.fleet, &self.endpoint).to_cli());
         args.extend(extra.iter().map(|s| s.to_string()));
         ChildProc::spawn(name, snakectl(), &args, &self.dir).unwrap()
     }

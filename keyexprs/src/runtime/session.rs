@@ -60,6 +60,15 @@ impl ZenohArgs {
         }
     }
 
+    /// Arguments of a client of the router at `endpoint`: how a tool, a benchmark or a test
+    /// connects the nodes it starts (`ZenohArgs::client_of(f, e).to_cli()`).
+    pub fn client_of(fleet: &str, endpoint: &str) -> Self {
+        ZenohArgs {
+            mode: Some(Mode::Client),
+            ..Self::connecting_to(fleet, endpoint)
+        }
+    }
+
     /// Arguments of a router listening on `endpoint`: the hub a tool or a test runs in its
     /// own process for nodes that connect to it as clients.
     pub fn router_on(fleet: &str, endpoint: &str) -> Self {

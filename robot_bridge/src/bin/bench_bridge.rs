@@ -86,21 +86,18 @@ async fn main() -> anyhow::Result<()> {
         .open()
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    let learner_args = [
-        "--fleet",
-        fleet,
-        "--env",
-        "snake",
-        "--connect",
-        &endpoint,
-        "--mode",
-        "client",
-        "--publish-interval-ms",
-        "50",
-        "--ack-interval-ms",
-        "100",
-    ]
-    .map(str::to_owned);
+    let mut learner_args = ZenohArgs::client_of(fleet, &endpoint).to_cli();
+    learner_args.extend(
+        [
+            "--env",
+            "snake",
+            "--publish-interval-ms",
+            "50",
+            "--ack-interval-ms",
+            "100",
+        ]
+        .map(str::to_owned),
+    );
     // Its output goes to files in `dir`.
     let _learner = ChildProc::spawn("learner", &sibling("learner")?, &learner_args, &dir)?;
     std::thread::sleep(Duration::from_millis(700));

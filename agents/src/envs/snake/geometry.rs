@@ -156,38 +156,27 @@ impl SnakeGrid {
 mod tests {
     use super::*;
 
+    fn cell(x: usize, y: usize, heading: usize) -> CellState {
+        CellState { x, y, heading }
+    }
+
+    fn reloc(forward: i8, lateral: i8, turn: i8) -> Relocation {
+        Relocation {
+            forward,
+            lateral,
+            turn,
+        }
+    }
+
     #[test]
     fn eta_moves_in_the_body_frame_and_clamps_at_walls() {
         let g = SnakeGrid { nx: 5, ny: 4 };
-        let s = g.encode(CellState {
-            x: 2,
-            y: 2,
-            heading: 1,
-        });
-        let fwd_left_ccw = Relocation {
-            forward: 1,
-            lateral: 1,
-            turn: 1,
-        };
+        let s = g.encode(cell(2, 2, 1));
+        let fwd_left_ccw = reloc(1, 1, 1);
         // Heading +y: forward is +y, left is -x, a ccw turn gives sector 2.
-        assert_eq!(
-            g.decode(g.eta(s, fwd_left_ccw.index())),
-            CellState {
-                x: 1,
-                y: 3,
-                heading: 2
-            }
-        );
-        let corner = g.encode(CellState {
-            x: 4,
-            y: 3,
-            heading: 0,
-        });
-        let fwd = Relocation {
-            forward: 1,
-            lateral: 0,
-            turn: 0,
-        };
+        assert_eq!(g.decode(g.eta(s, fwd_left_ccw.index())), cell(1, 3, 2));
+        let corner = g.encode(cell(4, 3, 0));
+        let fwd = reloc(1, 0, 0);
         assert_eq!(g.eta(corner, fwd.index()), corner);
     }
 
@@ -195,11 +184,7 @@ mod tests {
     fn observe_inverts_eta_away_from_walls() {
         let g = SnakeGrid { nx: 6, ny: 6 };
         for h in 0..4 {
-            let s = g.encode(CellState {
-                x: 3,
-                y: 2,
-                heading: h,
-            });
+            let s = g.encode(cell(3, 2, h));
             for o in 0..N_OUTCOMES as OutcomeId {
                 let next = g.eta(s, o);
                 assert_eq!(g.observe(s, next, 0.0), (o, false), "h {h} o {o}");
@@ -210,26 +195,11 @@ mod tests {
     #[test]
     fn long_moves_saturate_and_are_flagged() {
         let g = SnakeGrid { nx: 6, ny: 6 };
-        let s = g.encode(CellState {
-            x: 1,
-            y: 1,
-            heading: 0,
-        });
-        let far = g.encode(CellState {
-            x: 3,
-            y: 1,
-            heading: 2,
-        });
+        let s = g.encode(cell(1, 1, 0));
+        let far = g.encode(cell(3, 1, 2));
         let (o, sat) = g.observe(s, far, -3.0);
         assert!(sat);
-        assert_eq!(
-            Relocation::from_index(o),
-            Relocation {
-                forward: 1,
-                lateral: 0,
-                turn: -1
-            }
-        );
+        assert_eq!(Relocation::from_index(o), reloc(1, 0, -1));
     }
 
     #[test]
@@ -240,26 +210,12 @@ mod tests {
             y: 0.4,
             theta: 2.0,
         };
-        assert_eq!(
-            g.decode(g.discretise(0.5, pose)),
-            CellState {
-                x: 2,
-                y: 0,
-                heading: 1
-            }
-        );
+        assert_eq!(g.decode(g.discretise(0.5, pose)), cell(2, 0, 1));
         let outside = Pose2 {
             x: -1.0,
             y: 9.0,
             theta: -1.6,
         };
-        assert_eq!(
-            g.decode(g.discretise(0.5, outside)),
-            CellState {
-                x: 0,
-                y: 2,
-                heading: 3
-            }
-        );
+        assert_eq!(g.decode(g.discretise(0.5, outside)), cell(0, 2, 3));
     }
 }
