@@ -17,7 +17,8 @@
 //!   empty type is ever referenced. Ties keep the state where it was.
 //! - **Merge** of two types when the posterior of the merged partition is higher:
 //!   `Delta = ln G(n_k + n_l) - ln G(n_k) - ln G(n_l) - ln alpha + sum_a [ln DM(N_k + N_l) - ln DM(N_k) - ln DM(N_l)]`.
-//! - **Split** of a type into two: seeds by farthest-first ([`super::farthest_first`], in `split_merge.rs`) among its
+//! - **Split** of a type into two (`split_merge.rs`): seeds by farthest-first
+//!   ([`super::farthest_first`]) among its
 //!   well-sampled members, the other members allocated one by one to the better half, two
 //!   restricted reassignment sweeps, and the split kept when its `Delta` (the merge formula
 //!   with the sign reversed) is positive. Greedy single-state moves alone cannot split a

@@ -286,7 +286,8 @@ impl ScRmax {
         }
     }
 
-    /// Fits a fresh model by batch EM from farthest-first types ([`crate::clustering::farthest_first`]) and
+    /// Fits a fresh model by batch EM from farthest-first types
+    /// ([`crate::clustering::farthest_first`]) and
     /// adopts it if it explains the counts better than the current one. Returns the sweeps spent.
     pub fn restart(&mut self) -> usize {
         const SWEEPS: usize = 100;

@@ -28,7 +28,7 @@ pub use watch::WatchArgs;
 
 use ::learner::LearnerArgs;
 use clap::{Parser, Subcommand};
-use keyexprs::runtime::ZenohArgs;
+use keyexprs::runtime::{print_summary, ZenohArgs};
 use sim::worker::WorkerArgs;
 
 /// Run and inspect a snake-rl fleet over Zenoh.
@@ -94,8 +94,8 @@ impl Command {
             Command::RobotBridge(args) => robot_bridge::run(args).await,
             Command::Faults(args) => faults::run(&args).await,
             Command::Top(args) => top::run(&args).await,
-            Command::Record(args) => summary::print_json(&record::run(&args).await?),
-            Command::Replay(args) => summary::print_json(&replay::run(&args).await?),
+            Command::Record(args) => Ok(print_summary(&record::run(&args).await?)?),
+            Command::Replay(args) => Ok(print_summary(&replay::run(&args).await?)?),
             Command::Render(args) => render::run(&args).await.map(drop),
         }
     }

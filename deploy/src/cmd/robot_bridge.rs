@@ -1,9 +1,9 @@
 //! `snakectl robot-bridge`: a robot bridge in the foreground (the `robot_bridge` crate's node).
 
-use super::summary::print_json;
+use keyexprs::runtime::print_summary;
 use robot_bridge::cli::BridgeArgs;
 
 /// Runs the bridge until it stops; prints its summary.
 pub(super) async fn run(args: BridgeArgs) -> anyhow::Result<()> {
-    print_json(&robot_bridge::cli::run(args).await?)
+    Ok(print_summary(&robot_bridge::cli::run(args).await?)?)
 }

@@ -1,14 +1,8 @@
-//! A command's summary: printed as one JSON line on stdout, or written as pretty JSON to the
-//! file of `--json`.
+//! A command's summary written as pretty JSON to the file of `--json` (the JSON line on
+//! stdout is `keyexprs::runtime::print_summary`).
 
 use serde::Serialize;
 use std::path::PathBuf;
-
-/// Prints a command's summary as one JSON line on stdout.
-pub(super) fn print_json(summary: &impl Serialize) -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string(summary)?);
-    Ok(())
-}
 
 /// The `--json FILE` option.
 #[derive(Debug, Clone, Default, clap::Args)]

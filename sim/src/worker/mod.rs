@@ -8,9 +8,10 @@
 //! - **Exploratory rule** before the first policy: uniform random actions, each environment
 //!   drawing from its own stream seeded by `(--seed, index)`.
 //! - If the learner disappears, the worker keeps acting on the last policy and keeps its
-//!   batches in a bounded [`Outbox`] through the shared `keyexprs::runtime::BatchSender` (oldest dropped and counted when full). When a learner's
-//!   liveliness token appears it resends everything unacknowledged; it also resends batches
-//!   unacknowledged for `--resend-after-ms`.
+//!   batches in a bounded [`Outbox`] (oldest dropped and counted when full), through the
+//!   shared `keyexprs::runtime::BatchSender`: when a learner's liveliness token appears it
+//!   resends everything unacknowledged; it also resends batches unacknowledged for
+//!   `--resend-after-ms`.
 //! - On SIGINT/SIGTERM it stops acting, waits up to `--drain-ms` for the last
 //!   acknowledgements and prints a JSON summary line on stdout.
 
