@@ -11,6 +11,7 @@ use agents::envs::Environment;
 use agents::envs::PlantedModel;
 use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::adjusted_rand_index;
+use agents::learners::ExplorationMode;
 use agents::learners::Learner;
 use agents::learners::{AnyLearner, Clusters, LearnerKind, LearnerParams};
 use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
@@ -194,11 +195,11 @@ fn moves_never_lower_the_posterior() {
 
 #[test]
 fn auto_is_deterministic_for_a_seed_and_learns_the_model_faster_than_rmax() {
-    let a = short_run(LearnerKind::ScRmaxAuto, 4, 8000);
-    let b = short_run(LearnerKind::ScRmaxAuto, 4, 8000);
+    let a = short_run(LearnerKind::ScRmaxAuto, 4, 8000, ExplorationMode::default());
+    let b = short_run(LearnerKind::ScRmaxAuto, 4, 8000, ExplorationMode::default());
     assert_eq!(a, b);
     assert_eq!(a.final_n_types, 3);
-    let rmax = short_run(LearnerKind::Rmax, 4, 8000);
+    let rmax = short_run(LearnerKind::Rmax, 4, 8000, ExplorationMode::default());
     let (auto_err, rmax_err) = (
         a.model_error.last().unwrap(),
         rmax.model_error.last().unwrap(),
@@ -221,6 +222,7 @@ fn clusters_parse_and_pick_the_learner() {
         m: 10.0,
         n_types: 3,
         seed: 0,
+        exploration: ExplorationMode::default(),
         vi: ValueIteration::default(),
     };
     let (kind, p) = Clusters::Fixed(7).sc_rmax(params);

@@ -8,12 +8,13 @@ use agents::envs::Environment;
 use agents::envs::PlantedModel;
 use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::adjusted_rand_index;
+use agents::learners::ExplorationMode;
 use agents::learners::Learner;
 use agents::learners::Rmax;
 use agents::learners::{AnyLearner, LearnerKind, LearnerParams};
 use agents::learners::{ScRmax, ScRmaxConfig};
 use agents::model::{EnvSpec, Ram, RamSpec, Task, Transition};
-use agents::planning::{Backup, ValueIteration};
+use agents::planning::{Backup, Optimism, ValueIteration};
 
 /// A 3-state chain 0 -> 1 -> 2 (terminal goal, reward 1). Action 0 "go": outcome 1 moves on;
 /// action 1 "wait": outcome 0 stays.
@@ -51,7 +52,7 @@ fn value_iteration_matches_the_hand_solved_chain() {
             max_sweeps: 10_000,
         },
         &probs,
-        None,
+        Optimism::NONE,
         &mut v,
         &mut pi,
     );
@@ -75,11 +76,36 @@ fn unknown_pairs_get_the_rmax_value() {
     backup.solve(
         &ValueIteration::default(),
         &probs,
-        Some(&known),
+        Optimism::rmax(&known),
         &mut v,
         &mut pi,
     );
     assert!((v[0] - 1.0 / (1.0 - 0.9)).abs() < 1e-9);
+}
+
+#[test]
+fn a_bonus_is_a_per_step_reward_backed_up_on_the_model() {
+    // "wait" (action 1) stays at 0 forever with bonus b: its value is b / (1 - gamma), which
+    // beats going for the goal (worth at most 1) once b > 1 - gamma.
+    let (gamma, b) = (0.9, 0.5);
+    let env = chain(gamma);
+    let backup = Backup::new(&env.ram, &env.task);
+    let row = [0.2, 0.8, 1.0, 0.0];
+    let probs: Vec<f64> = (0..3).flat_map(|_| row).collect();
+    let mut bonus = vec![0.0; 6];
+    bonus[1] = b;
+    let (mut v, mut pi) = (vec![0.0; 3], vec![0; 3]);
+    let vi = ValueIteration {
+        tolerance: 1e-12,
+        max_sweeps: 10_000,
+    };
+    backup.solve(&vi, &probs, Optimism::bonus(&bonus), &mut v, &mut pi);
+    assert!((v[0] - b / (1.0 - gamma)).abs() < 1e-9, "V(0) = {}", v[0]);
+    assert_eq!(pi[0], 1);
+    // Without the bonus the same model goes for the goal.
+    backup.solve(&vi, &probs, Optimism::NONE, &mut v, &mut pi);
+    assert_eq!(pi[0], 0);
+    assert!(v[0] < 1.0);
 }
 
 #[test]
@@ -124,6 +150,7 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
         m: 10.0,
         n_types: 3,
         seed: 0,
+        exploration: ExplorationMode::default(),
         vi: ValueIteration::default(),
     };
     for kind in LearnerKind::ALL {
@@ -173,8 +200,8 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
 #[test]
 fn every_learner_is_deterministic_for_a_seed() {
     for kind in LearnerKind::ALL {
-        let a = short_run(kind, 4, 3000);
-        let b = short_run(kind, 4, 3000);
+        let a = short_run(kind, 4, 3000, ExplorationMode::default());
+        let b = short_run(kind, 4, 3000, ExplorationMode::default());
         assert_eq!(a, b, "{kind:?}");
     }
 }
@@ -184,7 +211,12 @@ fn sc_rmax_learns_the_model_faster_than_rmax() {
     // After 8000 samples on seed 0, SC-Rmax's pooled type models are far more precise than
     // Rmax's per-pair counts, and the oracle is at least as good as SC-Rmax.
     let steps = 8000;
-    let err = |k| *short_run(k, 0, steps).model_error.last().unwrap();
+    let err = |k| {
+        *short_run(k, 0, steps, ExplorationMode::default())
+            .model_error
+            .last()
+            .unwrap()
+    };
     let (rmax, sc, oracle) = (
         err(LearnerKind::Rmax),
         err(LearnerKind::ScRmax),

@@ -4,7 +4,7 @@
 
 use agents::envs::Environment;
 use agents::envs::{GridConfig, GridWorld};
-use agents::planning::{Backup, ValueIteration};
+use agents::planning::{Backup, Optimism, ValueIteration};
 mod common;
 
 use common::Cluster;
@@ -37,7 +37,13 @@ fn relative_policy_gap(policy: &Policy) -> f64 {
     let vi = ValueIteration::default();
     let n = spec.ram.spec().n_states;
     let (mut v_star, mut pi_star) = (vec![0.0; n], vec![0; n]);
-    backup.solve(&vi, grid.true_probs(), None, &mut v_star, &mut pi_star);
+    backup.solve(
+        &vi,
+        grid.true_probs(),
+        Optimism::NONE,
+        &mut v_star,
+        &mut pi_star,
+    );
     let v_pi = backup.evaluate(&vi, grid.true_probs(), &policy.actions);
     let start = spec.task.start as usize;
     (v_star[start] - v_pi[start]) / v_star[start]

@@ -10,8 +10,9 @@ use std::fs;
 use std::io::Write;
 use std::path::Path;
 
-/// Bumped whenever the layout below changes.
-pub const CHECKPOINT_FORMAT: u32 = 1;
+/// Bumped whenever the layout below changes (2: the SC-Rmax learners carry their
+/// exploration, type evidence, bonus table and held identifications).
+pub const CHECKPOINT_FORMAT: u32 = 2;
 
 /// What a restarted learner resumes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

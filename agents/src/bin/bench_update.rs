@@ -1,6 +1,8 @@
 //! Benchmark of one learner update (one EM sweep plus a warm-started planning update) for
 //! SC-Rmax on the 16x16 grid and on the 2048-state heading grid (9 actions, 27 outcomes),
 //! and of SC-Rmax learning `K` (CRP reclustering plus the same planning) on the 2048 states.
+//! SC-Rmax runs with its default `model-bonus` exploration and, on the same counts in the same
+//! run, with the paper's `rmax-state`, so the cost of the bonus is a ratio of one run.
 //! Prints the figures; `--json PATH` writes them as one JSON object.
 
 use agents::envs::categorical;
@@ -8,7 +10,7 @@ use agents::envs::{heading_grid, PlantedModel};
 use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::percentile;
 use agents::learners::Learner;
-use agents::learners::{ScRmax, ScRmaxConfig};
+use agents::learners::{Exploration, ExplorationMode, ScRmax, ScRmaxConfig};
 use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
 use agents::model::CountTable;
 use agents::model::EnvSpec;
@@ -97,12 +99,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let fixed = |env: &EnvSpec, k: usize| ScRmax::new(env, ScRmaxConfig::new(k, M, 7));
-    let (g50, g90, gmax, _) = time_updates(&grid_env, fixed(&grid_env, 3)?, grid_counts, args.reps);
+    let paper = |env: &EnvSpec, k: usize| {
+        let cfg = ScRmaxConfig {
+            exploration: Exploration::new(ExplorationMode::RmaxState),
+            ..ScRmaxConfig::new(k, M, 7)
+        };
+        ScRmax::new(env, cfg)
+    };
+    let (g50, g90, gmax, _) = time_updates(
+        &grid_env,
+        fixed(&grid_env, 3)?,
+        grid_counts.clone(),
+        args.reps,
+    );
+    let (gp50, _, _, _) = time_updates(&grid_env, paper(&grid_env, 3)?, grid_counts, args.reps);
 
     let big = PlantedModel::plant(heading_grid(16, 16, 8)?, 4, 64, 11);
     let big_counts = big.sample_counts(20, 5)?;
     let (b50, b90, bmax, _) =
         time_updates(&big.env, fixed(&big.env, 4)?, big_counts.clone(), args.reps);
+    let (bp50, _, _, _) =
+        time_updates(&big.env, paper(&big.env, 4)?, big_counts.clone(), args.reps);
     let auto = ScRmaxAuto::new(&big.env, ScRmaxAutoConfig::new(M))?;
     let (a50, a90, amax, a_k) = time_updates(&big.env, auto, big_counts, args.reps);
 
@@ -117,12 +134,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "s2048_auto_update_p90_ms": a90,
         "s2048_auto_update_max_ms": amax,
         "s2048_auto_over_fixed_ratio": a50 / b50,
+        "grid16_rmax_state_update_ms": gp50,
+        "grid16_model_bonus_over_rmax_state_ratio": g50 / gp50,
+        "s2048_rmax_state_update_ms": bp50,
+        "s2048_model_bonus_over_rmax_state_ratio": b50 / bp50,
         "s2048_auto_n_types": a_k,
         "reps": args.reps,
-        "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state; s2048_auto: ScRmaxAuto::update (CRP reassignment of the changed state, a full sweep every 20 updates, split/merge every 100, refresh, the same planning) on the same counts, K learned",
+        "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition, model-bonus exploration unless named rmax_state; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state; s2048_auto: ScRmaxAuto::update (CRP reassignment of the changed state, a full sweep every 20 updates, split/merge every 100, refresh, the same planning) on the same counts, K learned",
     });
     println!("grid16 update: median {g50:.3} ms  p90 {g90:.3} ms  max {gmax:.3} ms");
+    println!(
+        "grid16 rmax-state: median {gp50:.3} ms  model-bonus / rmax-state {:.2}",
+        g50 / gp50
+    );
     println!("s2048  update: median {b50:.3} ms  p90 {b90:.3} ms  max {bmax:.3} ms");
+    println!(
+        "s2048  rmax-state: median {bp50:.3} ms  model-bonus / rmax-state {:.2}",
+        b50 / bp50
+    );
     println!(
         "s2048  auto:   median {a50:.3} ms  p90 {a90:.3} ms  max {amax:.3} ms  ratio {:.2}  K learned {a_k} (planted 4)",
         a50 / b50

@@ -5,9 +5,10 @@
 //! experiment of [`k_sweep`] instead.
 
 use agents::envs::GridConfig;
+use agents::experiment::{bootstrap_ci, mean, median, resampled_mean, BOOTSTRAP_RESAMPLES};
 use agents::experiment::{draw_legend, labelled_line, run_grid, RunConfig, RunTrace};
 use agents::learners::l1_known_threshold;
-use agents::learners::{Clusters, LearnerKind, LearnerParams};
+use agents::learners::{Clusters, ExplorationMode, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use clap::parser::ValueSource;
 use clap::{CommandFactory, FromArgMatches, Parser};
@@ -42,6 +43,11 @@ struct Args {
     /// SC-Rmax's number of types: a number, or `auto` to learn it (CRP mixture). Default: --types.
     #[arg(long)]
     clusters: Option<Clusters>,
+    /// How SC-Rmax explores: `model-bonus` (every pair on the learned model, with a bonus
+    /// where the type or the type-action model is unfinished) or `rmax-state` (the paper's
+    /// fictitious R_max state). Rmax and the oracle are the standard algorithms either way.
+    #[arg(long, default_value_t = ExplorationMode::ModelBonus)]
+    exploration: ExplorationMode,
     /// Run the K-sweep instead: grids with --k-values true types, learners not told, comparing
     /// auto, K = true, K too small, K too large, Rmax and the oracle. Writes k_sweep.{json,csv,svg}.
     #[arg(long)]
@@ -65,7 +71,7 @@ struct Args {
     #[arg(long, default_value_t = 0.1)]
     epsilon_policy: f64,
     /// Evaluate model error and policy value every this many steps.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 50)]
     eval_every: usize,
     /// Write a CSV row every this many steps.
     #[arg(long, default_value_t = 100)]
@@ -98,6 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         m,
         n_types: args.types,
         seed: 0,
+        exploration: args.exploration,
         vi: VI,
     };
     let (sc_kind, sc_params) = args
@@ -146,23 +153,47 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args.out.join("fig3.json"),
         serde_json::to_string_pretty(&summary)?,
     )?;
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&summary["ratio_rmax_over_sc_rmax"])?
-    );
     for k in kinds {
         let l = &summary["learners"][k.name()];
+        let line = |what: &str| {
+            let v = &l[what];
+            format!(
+                "mean {:>8.0} {} median {:>8.0} censored {}",
+                v["mean"].as_f64().unwrap_or(f64::NAN),
+                interval(&v["mean_ci95"], 0),
+                v["median"].as_f64().unwrap_or(f64::NAN),
+                v["censored_runs"],
+            )
+        };
         println!(
-            "{:>16}: samples_to_model_precision {:>9.0}  samples_to_policy {:>9.0}",
+            "{:>16}: model precision {}",
             k.name(),
-            l["samples_to_model_precision"]["mean"]
-                .as_f64()
-                .unwrap_or(f64::NAN),
-            l["samples_to_policy"]["mean"].as_f64().unwrap_or(f64::NAN)
+            line("samples_to_model_precision")
         );
+        println!("{:>16}  policy          {}", "", line("samples_to_policy"));
+    }
+    for key in ["ratio_rmax_over_sc_rmax", "ratio_sc_rmax_over_oracle"] {
+        for what in ["samples_to_model_precision", "samples_to_policy"] {
+            let r = &summary[key][what];
+            println!(
+                "{key} {what}: {:.2} {} ({} bound), medians {:.2}",
+                r["mean_ratio"].as_f64().unwrap_or(f64::NAN),
+                interval(&r["mean_ratio_ci95"], 2),
+                r["bound"].as_str().unwrap_or("?"),
+                r["median_ratio"].as_f64().unwrap_or(f64::NAN),
+            );
+        }
     }
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// `[lo, hi]` of a JSON interval, for the console.
+fn interval(v: &Value, digits: usize) -> String {
+    match (v[0].as_f64(), v[1].as_f64()) {
+        (Some(lo), Some(hi)) => format!("[{lo:.digits$}, {hi:.digits$}]"),
+        _ => "[-]".into(),
+    }
 }
 
 /// Planning stopping rule of every run.
@@ -325,17 +356,56 @@ fn draw_svg(
     Ok(())
 }
 
-/// Per-seed values with censoring: a run that never settles counts as `steps` and is flagged.
+/// Per-seed values with censoring: a run that never settles counts as `steps` and is flagged,
+/// so the mean, the median and the interval are lower bounds when any run is censored.
 fn measure(runs: &[&RunTrace], steps: usize, pick: fn(&RunTrace) -> Option<usize>) -> Value {
-    let per_seed: Vec<usize> = runs.iter().map(|t| pick(t).unwrap_or(steps)).collect();
+    let per_seed: Vec<f64> = runs
+        .iter()
+        .map(|t| pick(t).unwrap_or(steps) as f64)
+        .collect();
     let censored: Vec<bool> = runs.iter().map(|t| pick(t).is_none()).collect();
-    let mean = per_seed.iter().sum::<usize>() as f64 / per_seed.len() as f64;
+    let ci = bootstrap_ci(per_seed.len(), |idx| resampled_mean(&per_seed, idx));
     json!({
-        "mean": mean,
+        "mean": mean(&per_seed),
+        "mean_ci95": ci.map(|(lo, hi)| [lo, hi]),
+        "median": median(&per_seed),
+        "max_over_median": per_seed.iter().cloned().fold(0.0, f64::max) / median(&per_seed),
         "per_seed": per_seed,
         "censored": censored,
         "censored_runs": censored.iter().filter(|&&c| c).count(),
         "mean_is_lower_bound": censored.iter().any(|&c| c),
+    })
+}
+
+/// `mean(a) / mean(b)` over the same seeds, with the paired bootstrap 95% interval, the ratio
+/// of medians and the censoring of both sides: a censored numerator makes the ratio a lower
+/// bound, a censored denominator an upper bound, both make it neither.
+fn ratio(a: &Value, b: &Value) -> Value {
+    let seeds = |v: &Value| -> Vec<f64> {
+        v["per_seed"]
+            .as_array()
+            .map(|xs| xs.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default()
+    };
+    let (xa, xb) = (seeds(a), seeds(b));
+    let n = xa.len().min(xb.len());
+    let ci = bootstrap_ci(n, |idx| resampled_mean(&xa, idx) / resampled_mean(&xb, idx));
+    let (ca, cb) = (
+        a["censored_runs"].as_u64().unwrap_or(0),
+        b["censored_runs"].as_u64().unwrap_or(0),
+    );
+    json!({
+        "mean_ratio": mean(&xa) / mean(&xb),
+        "mean_ratio_ci95": ci.map(|(lo, hi)| [lo, hi]),
+        "median_ratio": median(&xa) / median(&xb),
+        "numerator_censored_runs": ca,
+        "denominator_censored_runs": cb,
+        "bound": match (ca > 0, cb > 0) {
+            (false, false) => "exact",
+            (true, false) => "lower",
+            (false, true) => "upper",
+            (true, true) => "unknown",
+        },
     })
 }
 
@@ -355,15 +425,10 @@ fn summarise(args: &Args, m: f64, kinds: &[LearnerKind], groups: &[Vec<&RunTrace
             }),
         );
     }
-    let ratio = |a: &str, b: &str, what: &str| {
-        let x = learners[a][what]["mean"].as_f64().unwrap_or(f64::NAN);
-        let y = learners[b][what]["mean"].as_f64().unwrap_or(f64::NAN);
-        x / y
-    };
     let both = |a: &str, b: &str| {
         json!({
-            "samples_to_model_precision": ratio(a, b, "samples_to_model_precision"),
-            "samples_to_policy": ratio(a, b, "samples_to_policy"),
+            "samples_to_model_precision": ratio(&learners[a]["samples_to_model_precision"], &learners[b]["samples_to_model_precision"]),
+            "samples_to_policy": ratio(&learners[a]["samples_to_policy"], &learners[b]["samples_to_policy"]),
         })
     };
     json!({
@@ -379,6 +444,8 @@ fn summarise(args: &Args, m: f64, kinds: &[LearnerKind], groups: &[Vec<&RunTrace
         "epsilon_policy_means": "V*(start) - V^pi(start) <= epsilon_policy * V*(start), pi = the learner's greedy policy, V by exact evaluation on the true model",
         "threshold_rule": "first evaluation after which the measure stays within the threshold to the end of the run; censored at `steps` if never",
         "eval_every": args.eval_every,
+        "sc_rmax_exploration": args.exploration.name(),
+        "intervals": format!("percentile bootstrap over seeds, {BOOTSTRAP_RESAMPLES} resamples; ratios resample the same seeds for both sides"),
         "learners": learners,
         "sc_rmax_learner": kinds[1].name(),
         "ratio_rmax_over_sc_rmax": both("rmax", kinds[1].name()),

@@ -71,6 +71,8 @@ pub struct CrpClustering {
     pub(super) pools: Vec<Pool>,
     /// `conf_s` from the state's last reassignment.
     pub(super) confidence: Vec<f64>,
+    /// `nov_s` from the state's last reassignment: the likelihood-only posterior of a new type.
+    pub(super) novelty: Vec<f64>,
 }
 
 impl CrpClustering {
@@ -82,6 +84,7 @@ impl CrpClustering {
             assignment: vec![UNASSIGNED; spec.n_states],
             pools: Vec::new(),
             confidence: vec![0.0; spec.n_states],
+            novelty: vec![1.0; spec.n_states],
         }
     }
 
@@ -108,6 +111,12 @@ impl CrpClustering {
     /// The membership confidence of `s` (0 for a state without data).
     pub fn confidence(&self, s: usize) -> f64 {
         self.confidence[s]
+    }
+
+    /// The likelihood-only posterior that `s` has a type none of the others has (the "new
+    /// type" option of its last reassignment; 1 for a state without data).
+    pub fn novelty(&self, s: usize) -> f64 {
+        self.novelty[s]
     }
 
     /// `N_ka`, the pooled visits of type `k` and action `a`.
@@ -176,6 +185,7 @@ impl CrpClustering {
             let k = self.assignment[s] as usize;
             self.assignment[s] = UNASSIGNED;
             self.confidence[s] = 0.0;
+            self.novelty[s] = 1.0;
             self.pools[k].size -= 1;
             if self.pools[k].size == 0 {
                 self.remove_type(k);
@@ -216,6 +226,7 @@ impl CrpClustering {
         self.assignment[s] = UNASSIGNED;
         if x.is_empty() {
             self.confidence[s] = 0.0;
+            self.novelty[s] = 1.0;
             return before != UNASSIGNED;
         }
         // Options 0..K are the existing types, K a new one.
@@ -243,6 +254,7 @@ impl CrpClustering {
         let max = likelihood.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let z: f64 = likelihood.iter().map(|l| (l - max).exp()).sum();
         self.confidence[s] = (likelihood[best] - max).exp() / z;
+        self.novelty[s] = (likelihood[kk] - max).exp() / z;
         if best == kk {
             self.pools.push(fresh);
         }

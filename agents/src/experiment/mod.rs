@@ -11,4 +11,6 @@ pub use metrics::{adjusted_rand_index, mean_l1_error, next_state_l1};
 #[cfg(feature = "plots")]
 pub use plot::{draw_legend, labelled_line};
 pub use run::{run_grid, settle, RunConfig, RunTrace, TypeStability};
-pub use summary::{percentile, percentile_index};
+pub use summary::{
+    bootstrap_ci, mean, median, percentile, percentile_index, resampled_mean, BOOTSTRAP_RESAMPLES,
+};

@@ -10,6 +10,7 @@ use crate::experiment::mean_l1_error;
 use crate::learners::Learner;
 use crate::learners::{AnyLearner, LearnerKind, LearnerParams};
 use crate::model::RamError;
+use crate::planning::{Backup, Optimism};
 use serde::{Deserialize, Serialize};
 
 /// What to run and how to measure it.
@@ -77,14 +78,14 @@ pub fn run_grid(
     let mut env = GridWorld::new(grid)?;
     let spec = env.spec().clone();
     let mut learner = AnyLearner::new(kind, &spec, &cfg.params, Some(env.true_types()))?;
-    let backup = crate::planning::Backup::new(&spec.ram, &spec.task);
+    let backup = Backup::new(&spec.ram, &spec.task);
     let n = spec.ram.spec().n_states;
     let mut v_star = vec![0.0; n];
     let mut pi_star = vec![0; n];
     backup.solve(
         &cfg.params.vi,
         env.true_probs(),
-        None,
+        Optimism::NONE,
         &mut v_star,
         &mut pi_star,
     );

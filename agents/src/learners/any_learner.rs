@@ -7,7 +7,7 @@
 
 use crate::learners::RamRmax;
 use crate::learners::Rmax;
-use crate::learners::{Learner, UpdateStats};
+use crate::learners::{Exploration, ExplorationMode, Learner, UpdateStats};
 use crate::learners::{ScRmax, ScRmaxConfig};
 use crate::learners::{ScRmaxAuto, ScRmaxAutoConfig};
 use crate::model::CountTable;
@@ -71,6 +71,9 @@ pub struct LearnerParams {
     pub n_types: usize,
     /// SC-Rmax's initialisation seed.
     pub seed: u64,
+    /// How the SC-Rmax learners explore (Rmax and the oracle are the standard algorithms and
+    /// ignore it).
+    pub exploration: ExplorationMode,
     /// Planning stopping rule.
     pub vi: ValueIteration,
 }
@@ -151,9 +154,16 @@ impl AnyLearner {
         Ok(match kind {
             LearnerKind::Rmax => AnyLearner::Rmax(Rmax::new(env, p.m, p.vi)),
             LearnerKind::ScRmax => {
+                let defaults = ScRmaxConfig::new(p.n_types, p.m, p.seed);
                 let cfg = ScRmaxConfig {
                     vi: p.vi,
-                    ..ScRmaxConfig::new(p.n_types, p.m, p.seed)
+                    exploration: Exploration::new(p.exploration),
+                    // The paper's version seeds restarts on every visited state.
+                    restart_min_samples: match p.exploration {
+                        ExplorationMode::RmaxState => 0.0,
+                        ExplorationMode::ModelBonus => defaults.restart_min_samples,
+                    },
+                    ..defaults
                 };
                 AnyLearner::ScRmax(Box::new(ScRmax::new(env, cfg)?))
             }
@@ -166,6 +176,7 @@ impl AnyLearner {
             LearnerKind::ScRmaxAuto => {
                 let cfg = ScRmaxAutoConfig {
                     vi: p.vi,
+                    exploration: Exploration::new(p.exploration),
                     ..ScRmaxAutoConfig::new(p.m)
                 };
                 AnyLearner::ScRmaxAuto(Box::new(ScRmaxAuto::new(env, cfg)?))

@@ -10,8 +10,8 @@ use crate::model::CountTable;
 use crate::model::EnvSpec;
 use crate::model::RamError;
 use crate::model::Transition;
-use crate::planning::ValueIteration;
 use crate::planning::{normalise_row, Planner};
+use crate::planning::{Optimism, ValueIteration};
 use serde::{Deserialize, Serialize};
 
 /// The known-type oracle.
@@ -151,7 +151,11 @@ impl Learner for RamRmax {
                 normalise_row(row, &mut self.probs[sa * h..(sa + 1) * h]);
             }
         }
-        UpdateStats::after(0, self.planner.replan(&self.probs, &self.known))
+        UpdateStats::after(
+            0,
+            self.planner
+                .replan(&self.probs, Optimism::rmax(&self.known)),
+        )
     }
 
     fn planner(&self) -> &Planner {

@@ -17,10 +17,15 @@
 //! ## Model and known-ness
 //! - A state with type `k`: `P(o | s, a) = (beta + N_kao) / (H beta + N_ka)` (the type's
 //!   posterior mean). A state without data: the CRP prior predictive mixture.
-//! - `c_sa = [conf_s >= tau] [N_{z_s a} >= m]`: the state's type is identified (the
-//!   likelihood-only posterior of its type, against every other type and a new one, is at
-//!   least `tau`) and that type's action model has `m` samples, the same `m` as Rmax and
-//!   SC-Rmax. A state alone in its type is known exactly when Rmax would know it.
+//! - `c_sa = [s identified] [N_{z_s a} >= m]`: the state's type is identified and that
+//!   type's action model has `m` samples, the same `m` as Rmax and SC-Rmax. A state alone in
+//!   its type is known exactly when Rmax would know it. Identified, as in SC-Rmax, follows
+//!   [`crate::learners::Exploration`]: in `rmax-state` the likelihood-only posterior of the
+//!   state's type against every other type and a new one is at least `tau`; in
+//!   `model-bonus` (the default) a new type is improbable (`nov_s`, its share of that
+//!   posterior) and the state's type has at least `tau` of what is left, `conf_s / (1 - nov_s)`.
+//!   The CRP merges types that agree, so there is no predictive spread to weigh: a state is
+//!   held to its type's posterior.
 
 //!
 //! ## Hyperparameters (defaults chosen on principle, not tuned; `fig3 --k-sweep` measures them)
@@ -36,7 +41,8 @@
 //!   chance to leave a local optimum.
 
 use crate::clustering::{CrpClustering, CrpConfig, UNASSIGNED};
-use crate::learners::{Learner, UpdateStats};
+use crate::learners::{Exploration, ExplorationMode, Learner, PlanningTables};
+use crate::learners::{TypeEvidence, UpdateStats};
 use crate::model::CountTable;
 use crate::model::EnvSpec;
 use crate::model::RamError;
@@ -58,6 +64,8 @@ pub struct ScRmaxAutoConfig {
     pub full_sweep_every: usize,
     /// Try merges and splits every this many updates.
     pub split_merge_every: usize,
+    /// How unknown pairs are valued, and when a state's type is identified.
+    pub exploration: Exploration,
     /// Planning stopping rule.
     pub vi: ValueIteration,
 }
@@ -72,6 +80,7 @@ impl ScRmaxAutoConfig {
             membership_threshold: 0.95,
             full_sweep_every: 20,
             split_merge_every: 100,
+            exploration: Exploration::default(),
             vi: ValueIteration::default(),
         }
     }
@@ -85,10 +94,8 @@ pub struct ScRmaxAuto {
     clustering: CrpClustering,
     /// States whose counts changed since the last update.
     changed: Vec<bool>,
-    /// `c_sa`, `S x A`.
-    known: Vec<f64>,
-    /// `P(o | s, a)`, `S x A x H`.
-    probs: Vec<f64>,
+    /// `P(o | s, a)`, `c_sa`, `b_sa` and the held identifications.
+    tables: PlanningTables,
     updates: usize,
     planner: Planner,
 }
@@ -96,6 +103,7 @@ pub struct ScRmaxAuto {
 impl ScRmaxAuto {
     /// A fresh learner: no types until the first data.
     pub fn new(env: &EnvSpec, cfg: ScRmaxAutoConfig) -> Result<Self, RamError> {
+        cfg.exploration.validate().map_err(RamError::InvalidModel)?;
         let valid = cfg.crp.concentration > 0.0
             && cfg.crp.prior_strength > 0.0
             && cfg.m.is_finite()
@@ -113,11 +121,7 @@ impl ScRmaxAuto {
             counts: CountTable::new(spec),
             clustering: CrpClustering::new(spec, cfg.crp),
             changed: vec![false; spec.n_states],
-            known: vec![0.0; spec.n_states * spec.n_actions],
-            probs: vec![
-                1.0 / spec.n_outcomes as f64;
-                spec.n_states * spec.n_actions * spec.n_outcomes
-            ],
+            tables: PlanningTables::new(spec),
             updates: 0,
             planner: Planner::new(env, cfg.vi),
         })
@@ -154,7 +158,7 @@ impl ScRmaxAuto {
         passes
     }
 
-    /// Step 5: `P(o | s, a)` and `c_sa` for every pair, from the clustering as it is now.
+    /// Step 5: `P(o | s, a)`, `c_sa` and `b_sa` for every pair, from the clustering as it is now.
     fn refresh_model(&mut self) {
         let spec = *self.counts.spec();
         let (na, h) = (spec.n_actions, spec.n_outcomes);
@@ -166,21 +170,49 @@ impl ScRmaxAuto {
         for (ka, row) in laws.chunks_mut(h).enumerate() {
             self.clustering.type_law(ka / na, ka % na, row);
         }
-        let tau = self.cfg.membership_threshold;
+        let rule = self.cfg.exploration.rule(
+            self.cfg.membership_threshold,
+            self.cfg.m,
+            self.planner.backup.r_max(),
+        );
+        let mut type_visits = vec![0.0; na];
         for (s, &z) in self.clustering.assignment().iter().enumerate() {
-            let p = &mut self.probs[s * na * h..(s + 1) * na * h];
-            if z == UNASSIGNED {
+            let p = self.tables.laws_mut(s);
+            let evidence = if z == UNASSIGNED {
                 p.copy_from_slice(&prior);
-                self.known[s * na..(s + 1) * na].fill(0.0);
-                continue;
-            }
-            let k = z as usize;
-            p.copy_from_slice(&laws[k * na * h..(k + 1) * na * h]);
-            let confident = self.clustering.confidence(s) >= tau;
-            for a in 0..na {
-                let known = confident && self.clustering.type_visits(k, a) >= self.cfg.m;
-                self.known[s * na + a] = if known { 1.0 } else { 0.0 };
-            }
+                type_visits.fill(0.0);
+                TypeEvidence {
+                    confidence: 0.0,
+                    novelty: 1.0,
+                    spread: f64::INFINITY,
+                }
+            } else {
+                let k = z as usize;
+                p.copy_from_slice(&laws[k * na * h..(k + 1) * na * h]);
+                for (a, v) in type_visits.iter_mut().enumerate() {
+                    *v = self.clustering.type_visits(k, a);
+                }
+                self.evidence(s)
+            };
+            self.tables
+                .judge_state(&rule, s, &evidence, z, &self.counts, &type_visits);
+        }
+    }
+
+    /// What the learner knows about state `s`'s type (module docs): in `rmax-state` the
+    /// confidence is the posterior of its type against every option, in `model-bonus`
+    /// against the existing types.
+    fn evidence(&self, s: usize) -> TypeEvidence {
+        let (conf, novelty) = (self.clustering.confidence(s), self.clustering.novelty(s));
+        let confidence = match self.cfg.exploration.mode {
+            ExplorationMode::RmaxState => conf,
+            ExplorationMode::ModelBonus if novelty < 1.0 => (conf / (1.0 - novelty)).min(1.0),
+            ExplorationMode::ModelBonus => 0.0,
+        };
+        TypeEvidence {
+            confidence,
+            novelty,
+            spread: f64::INFINITY,
         }
     }
 
@@ -226,7 +258,8 @@ impl Learner for ScRmaxAuto {
         self.updates += 1;
         let em_sweeps = self.recluster();
         self.refresh_model();
-        UpdateStats::after(em_sweeps, self.planner.replan(&self.probs, &self.known))
+        let plan = self.tables.replan(&self.cfg.exploration, &mut self.planner);
+        UpdateStats::after(em_sweeps, plan)
     }
 
     fn planner(&self) -> &Planner {
@@ -234,7 +267,7 @@ impl Learner for ScRmaxAuto {
     }
 
     fn known_pairs(&self) -> &[f64] {
-        &self.known
+        self.tables.known()
     }
 
     /// A state without data gets the largest type (the CRP's most likely table for it), or 0
@@ -255,8 +288,6 @@ impl Learner for ScRmaxAuto {
     }
 
     fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]) {
-        let h = self.counts.spec().n_outcomes;
-        let i = (s * self.counts.spec().n_actions + a) * h;
-        out.copy_from_slice(&self.probs[i..i + h]);
+        self.tables.outcome_probs(s, a, out)
     }
 }

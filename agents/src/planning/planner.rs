@@ -1,7 +1,7 @@
 //! What every learner keeps for planning: the backup tables, the stopping rule, and the
 //! warm-started values and greedy policy of the last update.
 
-use super::value_iteration::{Backup, PlanStats, ValueIteration};
+use super::value_iteration::{Backup, Optimism, PlanStats, ValueIteration};
 use crate::model::ActionId;
 use crate::model::EnvSpec;
 use serde::{Deserialize, Serialize};
@@ -33,13 +33,13 @@ impl Planner {
         }
     }
 
-    /// Re-plans on `probs` (`S x A x H`) with known-ness `known` (`S x A`), warm-started
-    /// from the last values: the planning half of a learner's update.
-    pub fn replan(&mut self, probs: &[f64], known: &[f64]) -> PlanStats {
+    /// Re-plans on `probs` (`S x A x H`) with `optimism` (Eq. Q), warm-started from the
+    /// last values: the planning half of a learner's update.
+    pub fn replan(&mut self, probs: &[f64], optimism: Optimism<'_>) -> PlanStats {
         self.backup.solve(
             &self.vi,
             probs,
-            Some(known),
+            optimism,
             &mut self.values,
             &mut self.policy,
         )

@@ -1,14 +1,19 @@
-//! Value iteration over a relocation action model, with the soft Rmax backup.
+//! Value iteration over a relocation action model, with the soft Rmax backup and an optional
+//! per-pair exploration bonus ([`Optimism`]).
 //!
-//! For a learned outcome law `P(o | s, a)` and a known-ness `c_sa` in `[0, 1]`:
+//! For a learned outcome law `P(o | s, a)`, a known-ness `c_sa` in `[0, 1]` and a bonus
+//! `b_sa >= 0` (Eq. Q):
 //!
 //! ```text
-//! Q(s, a) = c_sa * sum_o P(o | s, a) [ r(eta(s, o)) + gamma * V(eta(s, o)) ]
+//! Q(s, a) = c_sa * sum_o P(o | s, a) [ r(eta(s, o)) + b_sa + gamma * V(eta(s, o)) ]
 //!         + (1 - c_sa) * R_max / (1 - gamma)
 //! V(s)    = max_a Q(s, a),        V(s) = 0 for terminal s
 //! ```
 //!
-//! `c_sa = 1` everywhere is exact planning on the given model; `c_sa` in `{0, 1}` is Rmax.
+//! `c_sa = 1, b = 0` everywhere is exact planning on the given model; `c_sa` in `{0, 1}` with
+//! `b = 0` is Rmax (the fictitious `R_max` state); `c_sa = 1` with a bonus is exploration
+//! valued on the model itself (`docs/exploration.md`). Since `sum_o P = 1`, the bonus term
+//! is `b_sa` added to the pair's expected backup.
 //! Sweeps are Gauss-Seidel (in place, states in index order) and warm-start from the caller's
 //! values; they stop when the largest change of a sweep falls below `tolerance`.
 
@@ -45,7 +50,42 @@ pub struct Backup {
     reward: Vec<f64>,
     continuation: Vec<f64>,
     terminal: Vec<bool>,
+    r_max: f64,
     optimistic: f64,
+}
+
+/// The optimism a plan is made with: the known-ness `c_sa` and the bonus `b_sa` of Eq. Q,
+/// both `S x A` (`None`: `c = 1`, `b = 0`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Optimism<'a> {
+    /// `c_sa`: below 1 the pair is (partly) valued as the fictitious `R_max` state.
+    pub known: Option<&'a [f64]>,
+    /// `b_sa`: a per-step reward for exploring the pair, backed up on the model.
+    pub bonus: Option<&'a [f64]>,
+}
+
+impl<'a> Optimism<'a> {
+    /// Exact planning on the model: `c = 1`, `b = 0`.
+    pub const NONE: Optimism<'static> = Optimism {
+        known: None,
+        bonus: None,
+    };
+
+    /// Rmax: unknown pairs are valued `R_max / (1 - gamma)`.
+    pub fn rmax(known: &'a [f64]) -> Self {
+        Optimism {
+            known: Some(known),
+            bonus: None,
+        }
+    }
+
+    /// Every pair on the model, with bonus `b_sa`.
+    pub fn bonus(bonus: &'a [f64]) -> Self {
+        Optimism {
+            known: None,
+            bonus: Some(bonus),
+        }
+    }
 }
 
 /// The result of a planning call.
@@ -79,6 +119,7 @@ impl Backup {
             reward,
             continuation,
             terminal: task.terminal.clone(),
+            r_max: task.r_max(),
             optimistic: task.r_max() / (1.0 - task.gamma),
         }
     }
@@ -88,31 +129,37 @@ impl Backup {
         &self.spec
     }
 
+    /// The largest reward `R_max`.
+    pub fn r_max(&self) -> f64 {
+        self.r_max
+    }
+
     /// The Rmax value `R_max / (1 - gamma)` of an unknown pair.
     pub fn optimistic_value(&self) -> f64 {
         self.optimistic
     }
 
-    /// `Q(s, a)` of the module docs, for a probability row `p = P(. | s, a)`.
+    /// `Q(s, a)` of Eq. Q, for a probability row `p = P(. | s, a)`, known-ness `known` and
+    /// bonus `bonus`.
     #[inline]
-    pub fn q(&self, s: usize, p: &[f64], known: f64, values: &[f64]) -> f64 {
+    pub fn q(&self, s: usize, p: &[f64], known: f64, bonus: f64, values: &[f64]) -> f64 {
         let base = s * self.spec.n_outcomes;
         let mut e = 0.0;
         for (o, &po) in p.iter().enumerate() {
             let i = base + o;
             e += po * (self.reward[i] + self.continuation[i] * values[self.target[i] as usize]);
         }
-        known * e + (1.0 - known) * self.optimistic
+        known * (e + bonus) + (1.0 - known) * self.optimistic
     }
 
-    /// Runs value iteration in place. `probs` is the `S x A x H` outcome law, `known` the
-    /// `S x A` known-ness (`None`: fully known). Writes `values` and the greedy `policy`
-    /// (ties go to the lowest action index, so results are deterministic).
+    /// Runs value iteration in place. `probs` is the `S x A x H` outcome law, `optimism` the
+    /// known-ness and bonus of Eq. Q. Writes `values` and the greedy `policy` (ties go to the
+    /// lowest action index, so results are deterministic).
     pub fn solve(
         &self,
         vi: &ValueIteration,
         probs: &[f64],
-        known: Option<&[f64]>,
+        optimism: Optimism<'_>,
         values: &mut [f64],
         policy: &mut [ActionId],
     ) -> PlanStats {
@@ -129,7 +176,7 @@ impl Backup {
                     values[s] = 0.0;
                     continue;
                 }
-                let (v, _) = self.best(s, na, h, probs, known, values);
+                let (v, _) = self.best(s, na, h, probs, optimism, values);
                 residual = residual.max((v - values[s]).abs());
                 values[s] = v;
             }
@@ -142,7 +189,7 @@ impl Backup {
             *a = if self.terminal[s] {
                 0
             } else {
-                self.best(s, na, h, probs, known, values).1
+                self.best(s, na, h, probs, optimism, values).1
             };
         }
         stats
@@ -154,14 +201,15 @@ impl Backup {
         na: usize,
         h: usize,
         probs: &[f64],
-        known: Option<&[f64]>,
+        optimism: Optimism<'_>,
         values: &[f64],
     ) -> (f64, ActionId) {
         let mut best = (f64::NEG_INFINITY, 0);
         for a in 0..na {
             let sa = s * na + a;
-            let c = known.map_or(1.0, |k| k[sa]);
-            let q = self.q(s, &probs[sa * h..(sa + 1) * h], c, values);
+            let c = optimism.known.map_or(1.0, |k| k[sa]);
+            let b = optimism.bonus.map_or(0.0, |b| b[sa]);
+            let q = self.q(s, &probs[sa * h..(sa + 1) * h], c, b, values);
             if q > best.0 {
                 best = (q, a as ActionId);
             }
@@ -181,7 +229,7 @@ impl Backup {
                     continue;
                 }
                 let sa = s * na + policy[s] as usize;
-                let v = self.q(s, &probs[sa * h..(sa + 1) * h], 1.0, &values);
+                let v = self.q(s, &probs[sa * h..(sa + 1) * h], 1.0, 0.0, &values);
                 residual = residual.max((v - values[s]).abs());
                 values[s] = v;
             }

@@ -43,6 +43,10 @@ pub struct UpArgs {
     /// SC-Rmax's number of terrain types: `auto` learns it, a number fixes it.
     #[arg(long, default_value = "auto")]
     pub clusters: agents::learners::Clusters,
+    /// How SC-Rmax explores: `model-bonus` (every pair on the learned model, with a bonus where
+    /// a state's type or its type-action model is unfinished) or `rmax-state` (the paper's).
+    #[arg(long, default_value_t = agents::learners::ExplorationMode::ModelBonus)]
+    pub exploration: agents::learners::ExplorationMode,
     /// Stop after this many seconds [default: until Ctrl-C].
     #[arg(long)]
     pub duration: Option<f64>,
@@ -151,6 +155,8 @@ pub(super) async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
         args.agent.clone(),
         "--clusters".to_owned(),
         args.clusters.to_string(),
+        "--exploration".to_owned(),
+        args.exploration.to_string(),
     ]);
     if let Some(c) = &args.checkpoint {
         learner_args.extend(["--checkpoint".to_owned(), c.display().to_string()]);

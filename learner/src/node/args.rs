@@ -29,6 +29,11 @@ pub struct LearnerArgs {
     /// default because nobody knows how many terrains a site has.
     #[arg(long, default_value = "auto")]
     pub clusters: agents::learners::Clusters,
+    /// How SC-Rmax explores: `model-bonus` backs every pair up on the learned mixture model
+    /// with a bonus for unidentified states and unfinished type-actions; `rmax-state` is the
+    /// paper's version, unknown pairs lead to a fictitious R_max state.
+    #[arg(long, default_value_t = agents::learners::ExplorationMode::ModelBonus)]
+    pub exploration: agents::learners::ExplorationMode,
     /// SC-Rmax's initialisation seed.
     #[arg(long, default_value_t = 0)]
     pub agent_seed: u64,

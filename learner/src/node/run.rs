@@ -67,6 +67,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         // SC-Rmax's K comes from --clusters just below; the other agents have no K.
         n_types: 1,
         seed: args.agent_seed,
+        exploration: args.exploration,
         vi: ValueIteration {
             tolerance: args.vi_tolerance,
             ..ValueIteration::default()

@@ -88,6 +88,7 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
                     m,
                     n_types: true_k,
                     seed,
+                    exploration: args.exploration,
                     vi: VI,
                 };
                 let clusters = arm.learner(true_k).ok();

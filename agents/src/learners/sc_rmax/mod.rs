@@ -23,12 +23,19 @@
 //! - Membership confidence `conf_s = 1 - H(l_s) / ln K`, where `l_s` is the likelihood-only
 //!   posterior (uniform prior). Using the likelihood rather than `lambda_s` means an unvisited
 //!   state is never called known because the prior `pi` happens to be peaked.
+//! - Novelty (Eq. N): the posterior, at even odds, of a fresh type against the `K` types,
+//!   `nov_s = DM(n_s) / (DM(n_s) + (1/K) sum_k prod_{a,o} theta_kao^{n_sao})`, where
+//!   `DM(n_s) = prod_a DM(n_sa. | alpha0)` is the Dirichlet-multinomial marginal
+//!   ([`crate::clustering::ln_marginal`]).
+//! - Predictive spread `spread_s = max_a sum_k lambda_sk |theta_ka - P(. | s, a)|_1`.
 //! - Effective counts `N_ka = sum_s lambda_sk n_sa`; the type-action model is known when
-//!   `N_ka >= m` (the same `m` as Rmax, from the L1/Chernoff bound of [`crate::bounds`]).
-//! - `c_sa = [conf_s >= tau] [N_{k*(s) a} >= m]` with `k*(s) = argmax_k lambda_sk`, and planning
-//!   backs up `Q = c (R + gamma E[V]) + (1 - c) R_max / (1 - gamma)` ([`crate::planner`]).
+//!   `N_ka >= m` (the same `m` as Rmax, from the L1/Chernoff bound of [`crate::learners::l1_known_threshold`]).
+//! - `c_sa = [s identified] [N_{k*(s) a} >= m]` with `k*(s) = argmax_k lambda_sk`; what
+//!   "identified" means and how unknown pairs are valued is [`crate::learners::Exploration`]:
+//!   the paper's fictitious `R_max` state, or (the default) every pair on the model with a
+//!   bonus ([`crate::planning::Optimism`]).
 //!
-//! Why thresholded, not the soft product `conf_s sum_k lambda_sk [N_ka >= m]`: any doubt `1 - c`
+//! Why thresholded (in `rmax-state`), not the soft product `conf_s sum_k lambda_sk [N_ka >= m]`: any doubt `1 - c`
 //! keeps a bonus `(1 - c) R_max / (1 - gamma)`, which with `gamma = 0.95` outweighs the whole
 //! task value as soon as `1 - c > (1 - gamma) V* / R_max` (about 0.6% on the grid). The soft
 //! agent then revisits every state until its entropy is ~0, which costs more samples than it
@@ -36,8 +43,8 @@
 //! a state is known once its type is identified with confidence `tau` and that type's action
 //! model is known. With `tau = 0.9` and `K = 3` the MAP type has posterior above ~0.98.
 
-use crate::clustering::{farthest_first, smoothed_law, state_total};
-use crate::learners::{Learner, UpdateStats};
+use crate::clustering::ln_marginal;
+use crate::learners::{Exploration, Learner, PlanningTables, TypeEvidence, UpdateStats};
 use crate::model::CountTable;
 use crate::model::EnvSpec;
 use crate::model::RamError;
@@ -47,6 +54,8 @@ use crate::planning::ValueIteration;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+mod restart;
 
 /// Hyperparameters of SC-Rmax.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -68,6 +77,12 @@ pub struct ScRmaxConfig {
     /// keep whichever of the two has the higher log-likelihood (0: never). EM is local; this
     /// is what pulls it out of a merge of two true types.
     pub restart_every: usize,
+    /// Restarts seed their types only on states with at least this many samples (all
+    /// visited states when fewer than `K` have that many): a state with one or two samples
+    /// is a poor centre, its law is mostly the smoothing prior.
+    pub restart_min_samples: f64,
+    /// How unknown pairs are valued, and when a state's type is identified.
+    pub exploration: Exploration,
     /// Seed of the initial `Theta` (it breaks the symmetry between types).
     pub seed: u64,
     /// Planning stopping rule.
@@ -77,7 +92,8 @@ pub struct ScRmaxConfig {
 impl ScRmaxConfig {
     /// Defaults for `n_types` types and threshold `m`: `alpha0 = 0.5`, `eta = 0.5`, `tau = 0.9`, one
     /// sweep per update (updates come every step online, so EM converges across steps), a
-    /// restart test every 100 updates.
+    /// restart test every 100 updates, seeded on states with at least 5 samples (about what
+    /// identifying a state's type takes among the grid's laws), `model-bonus` exploration.
     pub fn new(n_types: usize, m: f64, seed: u64) -> Self {
         ScRmaxConfig {
             n_types,
@@ -87,6 +103,8 @@ impl ScRmaxConfig {
             em_sweeps: 1,
             membership_threshold: 0.9,
             restart_every: 100,
+            restart_min_samples: 5.0,
+            exploration: Exploration::default(),
             seed,
             vi: ValueIteration::default(),
         }
@@ -104,14 +122,16 @@ pub struct ScRmax {
     pi: Vec<f64>,
     /// `lambda_sk`, `S x K`.
     lambda: Vec<f64>,
-    /// `conf_s`.
-    conf: Vec<f64>,
+    /// `conf_s`, `nov_s` and `spread_s`.
+    evidence: Vec<TypeEvidence>,
+    /// `ln DM(n_s)` of Eq. N and the state total it was computed at (-1: stale). Counts only
+    /// grow between replacements, so an unchanged total means unchanged counts, and an
+    /// online update recomputes one state's log-Gamma sums instead of every state's.
+    fresh_marginal: Vec<(f64, f64)>,
     /// `N_ka`, `K x A`.
     effective: Vec<f64>,
-    /// `c_sa`, `S x A`.
-    known: Vec<f64>,
-    /// `P(o | s, a)`, `S x A x H`.
-    probs: Vec<f64>,
+    /// `P(o | s, a)`, `c_sa`, `b_sa` and the held identifications.
+    tables: PlanningTables,
     /// Log-likelihood of the counts after the last E-step.
     log_likelihood: f64,
     updates: usize,
@@ -126,12 +146,16 @@ impl ScRmax {
                 "SC-Rmax needs at least one type".into(),
             ));
         }
-        let valid =
-            cfg.damping > 0.0 && cfg.damping <= 1.0 && cfg.alpha0 > 0.0 && cfg.m.is_finite();
+        cfg.exploration.validate().map_err(RamError::InvalidModel)?;
+        let valid = cfg.damping > 0.0
+            && cfg.damping <= 1.0
+            && cfg.alpha0 > 0.0
+            && cfg.m.is_finite()
+            && cfg.restart_min_samples.is_finite();
         if !valid {
             return Err(RamError::InvalidModel(format!(
-                "SC-Rmax needs 0 < damping <= 1, alpha0 > 0 and a finite m (got {}, {}, {})",
-                cfg.damping, cfg.alpha0, cfg.m
+                "SC-Rmax needs 0 < damping <= 1, alpha0 > 0, a finite m and restart minimum (got {}, {}, {}, {})",
+                cfg.damping, cfg.alpha0, cfg.m, cfg.restart_min_samples
             )));
         }
         let spec = *env.ram.spec();
@@ -153,10 +177,10 @@ impl ScRmax {
             theta,
             pi,
             lambda,
-            conf: vec![0.0; spec.n_states],
+            evidence: vec![TypeEvidence::default(); spec.n_states],
+            fresh_marginal: vec![(0.0, -1.0); spec.n_states],
             effective: vec![0.0; k * na],
-            known: vec![0.0; spec.n_states * na],
-            probs: vec![1.0 / h as f64; spec.n_states * na * h],
+            tables: PlanningTables::new(spec),
             log_likelihood: 0.0,
             updates: 0,
             planner: Planner::new(env, cfg.vi),
@@ -175,7 +199,12 @@ impl ScRmax {
 
     /// The membership confidence `conf_s = 1 - H(l_s) / ln K`.
     pub fn confidence(&self, s: usize) -> f64 {
-        self.conf[s]
+        self.evidence[s].confidence
+    }
+
+    /// What the learner knows about state `s`'s type: `conf_s`, `nov_s` (Eq. N), `spread_s`.
+    pub fn evidence(&self, s: usize) -> TypeEvidence {
+        self.evidence[s]
     }
 
     /// The outcome model `theta_ka.` of type `k` and action `a`.
@@ -210,7 +239,8 @@ impl ScRmax {
         self.m_step(damping);
     }
 
-    /// E-step (Eq. 3): `lambda_sk ∝ pi_k prod theta_kao^n_sao`, in log space; also `conf_s`.
+    /// E-step (Eq. 3): `lambda_sk ∝ pi_k prod theta_kao^n_sao`, in log space; also `conf_s`
+    /// and `nov_s` (Eq. N).
     fn e_step(&mut self) {
         let spec = *self.counts.spec();
         let (kk, per_state) = (self.cfg.n_types, spec.n_actions * spec.n_outcomes);
@@ -224,20 +254,39 @@ impl ScRmax {
             let lam = &mut self.lambda[s * kk..(s + 1) * kk];
             if n.iter().all(|&c| c == 0.0) {
                 lam.copy_from_slice(&self.pi);
-                self.conf[s] = 0.0;
+                self.evidence[s] = TypeEvidence {
+                    confidence: 0.0,
+                    novelty: 1.0,
+                    spread: 0.0,
+                };
                 continue;
             }
             for (k, l) in ll.iter_mut().enumerate() {
                 let lt = &log_theta[k * per_state..(k + 1) * per_state];
                 *l = n.iter().zip(lt).map(|(c, t)| c * t).sum();
             }
-            // Likelihood-only posterior for the confidence.
-            let (entropy, _) = softmax_entropy(&ll, lam);
-            self.conf[s] = if kk > 1 {
+            // Likelihood-only posterior for the confidence and the novelty.
+            let (entropy, ln_types) = softmax_entropy(&ll, lam);
+            let total: f64 = n.iter().sum();
+            let (cached, at) = self.fresh_marginal[s];
+            let ln_fresh = if at == total {
+                cached
+            } else {
+                let fresh = n
+                    .chunks(spec.n_outcomes)
+                    .filter(|row| row.iter().any(|&c| c > 0.0))
+                    .map(|row| ln_marginal(row, self.cfg.alpha0))
+                    .sum();
+                self.fresh_marginal[s] = (fresh, total);
+                fresh
+            };
+            let e = &mut self.evidence[s];
+            e.confidence = if kk > 1 {
                 (1.0 - entropy / ln_k).clamp(0.0, 1.0)
             } else {
                 1.0
             };
+            e.novelty = 1.0 / (1.0 + (ln_types - ln_k - ln_fresh).exp());
             for (l, lp) in ll.iter_mut().zip(&log_pi) {
                 *l += lp;
             }
@@ -286,69 +335,19 @@ impl ScRmax {
         }
     }
 
-    /// Fits a fresh model by batch EM from farthest-first types
-    /// ([`crate::clustering::farthest_first`]) and
-    /// adopts it if it explains the counts better than the current one. Returns the sweeps spent.
-    pub fn restart(&mut self) -> usize {
-        const SWEEPS: usize = 100;
-        let Some(theta) = self.farthest_first() else {
-            return 0;
-        };
-        let mut fresh = self.clone();
-        fresh.theta = theta;
-        fresh.pi.fill(1.0 / self.cfg.n_types as f64);
-        let used = fresh.fit(1.0, SWEEPS, 1e-6);
-        self.e_step();
-        if fresh.log_likelihood > self.log_likelihood + 1e-6 {
-            *self = fresh;
-        }
-        used + 1
-    }
-
-    /// Farthest-first initial types ([`crate::clustering::farthest_first`] over the visited
-    /// states): each centre's smoothed outcome laws. `None` with fewer than `K` visited states.
-    fn farthest_first(&self) -> Option<Vec<f64>> {
-        let spec = *self.counts.spec();
-        let (na, h) = (spec.n_actions, spec.n_outcomes);
-        let alpha = self.cfg.alpha0;
-        let visited: Vec<usize> = (0..spec.n_states)
-            .filter(|&s| state_total(&self.counts, s) > 0.0)
-            .collect();
-        let centres = farthest_first(&self.counts, &visited, self.cfg.n_types, alpha)?;
-        // Each centre's laws; actions it has no data for take the pooled law of all states.
-        let pooled: Vec<Vec<f64>> = (0..na)
-            .map(|a| {
-                let mut row = vec![alpha; h];
-                for &s in &visited {
-                    for (r, c) in row.iter_mut().zip(self.counts.row(s, a)) {
-                        *r += c;
-                    }
-                }
-                let z: f64 = row.iter().sum();
-                row.into_iter().map(|r| r / z).collect()
-            })
-            .collect();
-        let mut theta = Vec::with_capacity(self.theta.len());
-        for &c in &centres {
-            for (a, pooled_a) in pooled.iter().enumerate() {
-                theta.extend(if self.counts.visits(c, a) > 0.0 {
-                    smoothed_law(&self.counts, c, a, alpha)
-                } else {
-                    pooled_a.clone()
-                });
-            }
-        }
-        Some(theta)
-    }
-
-    /// `c_sa` and `P(o | s, a) = sum_k lambda_sk theta_kao` for every pair.
+    /// `P(o | s, a) = sum_k lambda_sk theta_kao`, `spread_s`, `c_sa` and `b_sa` for every pair.
     fn refresh_model(&mut self) {
         let spec = *self.counts.spec();
         let (kk, na, h) = (self.cfg.n_types, spec.n_actions, spec.n_outcomes);
         let per_state = na * h;
+        let rule = self.cfg.exploration.rule(
+            self.cfg.membership_threshold,
+            self.cfg.m,
+            self.planner.backup.r_max(),
+        );
         for s in 0..spec.n_states {
             let lam = &self.lambda[s * kk..(s + 1) * kk];
-            let p = &mut self.probs[s * per_state..(s + 1) * per_state];
+            let p = self.tables.laws_mut(s);
             p.fill(0.0);
             for (k, &l) in lam.iter().enumerate() {
                 for (pp, t) in p
@@ -358,12 +357,26 @@ impl ScRmax {
                     *pp += l * t;
                 }
             }
-            let confident = self.conf[s] >= self.cfg.membership_threshold;
-            let k_map = argmax(lam) as usize;
+            let mut spread: f64 = 0.0;
             for a in 0..na {
-                let known = confident && self.effective[k_map * na + a] >= self.cfg.m;
-                self.known[s * na + a] = if known { 1.0 } else { 0.0 };
+                let mix = &p[a * h..(a + 1) * h];
+                let mut pair = 0.0;
+                for (k, &l) in lam.iter().enumerate() {
+                    let t = &self.theta[k * per_state + a * h..k * per_state + (a + 1) * h];
+                    pair += l * t.iter().zip(mix).map(|(t, m)| (t - m).abs()).sum::<f64>();
+                }
+                spread = spread.max(pair);
             }
+            self.evidence[s].spread = spread;
+            let k_map = argmax(lam) as usize;
+            self.tables.judge_state(
+                &rule,
+                s,
+                &self.evidence[s],
+                k_map as u32,
+                &self.counts,
+                &self.effective[k_map * na..(k_map + 1) * na],
+            );
         }
     }
 }
@@ -402,6 +415,7 @@ impl Learner for ScRmax {
     fn replace_counts(&mut self, counts: CountTable) -> Result<(), RamError> {
         self.counts.spec().check_same(counts.spec())?;
         self.counts = counts;
+        self.fresh_marginal.fill((0.0, -1.0));
         Ok(())
     }
 
@@ -419,7 +433,8 @@ impl Learner for ScRmax {
             self.em_sweep(self.cfg.damping);
         }
         self.refresh_model();
-        UpdateStats::after(em_sweeps, self.planner.replan(&self.probs, &self.known))
+        let plan = self.tables.replan(&self.cfg.exploration, &mut self.planner);
+        UpdateStats::after(em_sweeps, plan)
     }
 
     fn planner(&self) -> &Planner {
@@ -427,7 +442,7 @@ impl Learner for ScRmax {
     }
 
     fn known_pairs(&self) -> &[f64] {
-        &self.known
+        self.tables.known()
     }
 
     fn types(&self) -> Vec<u32> {
@@ -439,12 +454,7 @@ impl Learner for ScRmax {
     }
 
     fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]) {
-        out.fill(0.0);
-        for (k, &l) in self.membership(s).iter().enumerate() {
-            for (o, t) in out.iter_mut().zip(self.type_model(k, a)) {
-                *o += l * t;
-            }
-        }
+        self.tables.outcome_probs(s, a, out)
     }
 }
 
