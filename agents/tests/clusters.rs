@@ -33,6 +33,7 @@ fn add_samples(counts: &mut CountTable, s: usize, laws: &[f64], n: usize, rng: &
             action: a as u16,
             outcome: o as u16,
             reward: 0.0,
+            displacement: None,
         };
         counts.observe(&t, 1.0).unwrap();
     }
@@ -243,6 +244,7 @@ fn clusters_parse_and_pick_the_learner() {
         action: 1,
         outcome: 2,
         reward: 0.0,
+        displacement: None,
     };
     l.observe(&good, 1.0).unwrap();
     let before = l.counts().clone();

@@ -118,6 +118,7 @@ fn rmax_marks_a_pair_known_exactly_at_m() {
         action: 0,
         outcome: 1,
         reward: 0.0,
+        displacement: None,
     };
     for i in 1..=6 {
         rmax.observe(&t, 1.0).unwrap();
@@ -160,6 +161,7 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
             action: 1,
             outcome: 2,
             reward: 0.0,
+            displacement: None,
         };
         l.observe(&good, 1.0).unwrap();
         let before = l.counts().clone();

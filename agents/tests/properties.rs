@@ -58,7 +58,7 @@ proptest! {
         let spec = RamSpec { n_states: 6, n_actions: 2, n_outcomes: 3 };
         let mut tables = [CountTable::new(spec), CountTable::new(spec)];
         for &(s, a, o, src) in &obs {
-            tables[src].observe(&Transition { state: s, action: a, outcome: o, reward: 0.0 }, 1.0).unwrap();
+            tables[src].observe(&Transition { state: s, action: a, outcome: o, reward: 0.0, displacement: None }, 1.0).unwrap();
         }
         let merged = CountTable::merge_weighted(spec, &[(&tables[0], w_sim), (&tables[1], w_real)]).unwrap();
         for i in 0..merged.as_slice().len() {

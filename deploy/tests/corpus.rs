@@ -41,6 +41,7 @@ fn valid_batch(seq: u64, n: usize) -> Vec<u8> {
             action: (i % t.spec.n_actions) as u16,
             outcome: (i % t.spec.n_outcomes) as u16,
             reward: -0.01,
+            displacement: None,
         })
         .collect();
     encode(
@@ -75,7 +76,10 @@ fn every_corpus_payload_is_refused_with_its_kind() {
             Hostile::WrongSchema => matches!(err, Reject::WrongSchema { .. }),
             Hostile::WrongEnvHash => matches!(err, Reject::WrongEnvHash { .. }),
             Hostile::WrongFleet => matches!(err, Reject::WrongFleet { .. }),
-            Hostile::OutOfRange | Hostile::NanReward | Hostile::BadWorkerId => {
+            Hostile::OutOfRange
+            | Hostile::NanReward
+            | Hostile::BadDisplacement
+            | Hostile::BadWorkerId => {
                 matches!(err, Reject::Invalid { .. })
             }
             Hostile::Garbage | Hostile::Truncated | Hostile::Oversize => {

@@ -1,19 +1,30 @@
 //! The transition batch: what a sim worker or the robot bridge sends to the learner.
 //!
 //! Transitions travel packed, [`TRANSITION_BYTES`] bytes each, little-endian
-//! `state u32 | action u16 | outcome u16 | reward f32`, inside one postcard byte string.
-//! Decoding borrows the payload (no copy, no allocation per transition) and the learner
-//! folds the records straight into its counts.
-
+//!
+//! ```text
+//! state u32 | action u16 | outcome u16 | reward f32 | flags u8 | forward f32 | lateral f32 | turn f32
+//! ```
+//!
+//! inside one postcard byte string. `flags` bit 0 says the record carries the body's
+//! continuous [`agents::model::Displacement`] (the three floats, m and rad); bit 1 that the
+//! body touched the wall during it. Every other bit is zero, and so are the floats and bit 1
+//! of a record without a displacement (the grid's). Decoding borrows the payload (no copy, no
+//! allocation per transition) and the learner folds the records straight into its counts.
 use crate::keys::Source;
-use agents::model::{RamSpec, Transition};
+use agents::model::{Displacement, RamSpec, Transition};
 use serde::de::{self, Deserializer, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
 use std::borrow::Cow;
 use std::fmt;
 
-/// Bytes per packed transition.
-pub const TRANSITION_BYTES: usize = 12;
+/// Bytes per packed transition (schema 2; schema 1 had 12, without the displacement).
+pub const TRANSITION_BYTES: usize = 25;
+
+/// `flags` bit: the record carries a displacement.
+const HAS_DISPLACEMENT: u8 = 1;
+/// `flags` bit: the body touched the wall during the primitive.
+const WALL_CONTACT: u8 = 2;
 
 /// A batch of transitions from one worker run, numbered for de-duplication and acks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -135,6 +146,17 @@ impl<'a> PackedTransitions<'a> {
         buf.extend_from_slice(&t.action.to_le_bytes());
         buf.extend_from_slice(&t.outcome.to_le_bytes());
         buf.extend_from_slice(&t.reward.to_le_bytes());
+        let (flags, d) = match t.displacement {
+            Some(d) => (
+                HAS_DISPLACEMENT | if d.wall_contact { WALL_CONTACT } else { 0 },
+                d.components(),
+            ),
+            None => (0, [0.0; 3]),
+        };
+        buf.push(flags);
+        for x in d {
+            buf.extend_from_slice(&x.to_le_bytes());
+        }
     }
 
     /// How many transitions it holds.
@@ -158,30 +180,61 @@ impl<'a> PackedTransitions<'a> {
     }
 
     /// Whether every transition passes [`Transition::validate`] against `spec` (indices in
-    /// range, finite reward). One branch-free pass over the records, so that the learner can
-    /// check a whole batch before it folds any of it at a fraction of the fold's cost.
+    /// range, finite reward, a finite and bounded displacement) and has well-formed flags (no
+    /// unknown bit; no wall bit or nonzero float without a displacement). One branch-free pass
+    /// over the records, so that the learner can check a whole batch before it folds any of
+    /// it at a fraction of the fold's cost.
     pub fn all_valid(&self, spec: &RamSpec) -> bool {
         let (s, a, o) = (spec.n_states, spec.n_actions, spec.n_outcomes);
-        self.0
-            .chunks_exact(TRANSITION_BYTES)
-            .map(unpack)
-            .fold(true, |ok, t| {
-                ok & ((t.state as usize) < s)
-                    & ((t.action as usize) < a)
-                    & ((t.outcome as usize) < o)
-                    & t.reward.is_finite()
-            })
+        let bounds = [
+            Displacement::MAX_M,
+            Displacement::MAX_M,
+            std::f32::consts::PI,
+        ];
+        self.0.chunks_exact(TRANSITION_BYTES).fold(true, |ok, r| {
+            let t = unpack(r);
+            let flags = r[12];
+            let d = floats(r);
+            let has = flags & HAS_DISPLACEMENT != 0;
+            let d_ok = d
+                .iter()
+                .zip(bounds)
+                .fold(true, |ok, (x, b)| ok & (x.abs() <= b) & (has | (*x == 0.0)));
+            ok & ((t.state as usize) < s)
+                & ((t.action as usize) < a)
+                & ((t.outcome as usize) < o)
+                & t.reward.is_finite()
+                & (flags & !(HAS_DISPLACEMENT | WALL_CONTACT) == 0)
+                & (has | (flags & WALL_CONTACT == 0))
+                & d_ok
+        })
     }
 }
 
-/// One record back into a transition.
+/// The three displacement floats of a record.
+#[inline(always)]
+fn floats(r: &[u8]) -> [f32; 3] {
+    let f = |i: usize| f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
+    [f(13), f(17), f(21)]
+}
+
+/// One record back into a transition (flags beyond the two defined are not looked at here:
+/// [`PackedTransitions::all_valid`] refuses them).
 #[inline(always)]
 fn unpack(r: &[u8]) -> Transition {
+    let flags = r[12];
+    let [forward_m, lateral_m, turn_rad] = floats(r);
     Transition {
         state: u32::from_le_bytes([r[0], r[1], r[2], r[3]]),
         action: u16::from_le_bytes([r[4], r[5]]),
         outcome: u16::from_le_bytes([r[6], r[7]]),
         reward: f32::from_le_bytes([r[8], r[9], r[10], r[11]]),
+        displacement: (flags & HAS_DISPLACEMENT != 0).then_some(Displacement {
+            forward_m,
+            lateral_m,
+            turn_rad,
+            wall_contact: flags & WALL_CONTACT != 0,
+        }),
     }
 }
 
@@ -247,16 +300,19 @@ mod tests {
                 action: 3,
                 outcome: 4,
                 reward: -0.5,
+                displacement: None,
             },
             Transition {
                 state: 0,
                 action: u16::MAX,
                 outcome: 0,
                 reward: 1.0,
+                displacement: None,
             },
         ];
         let p = PackedTransitions::from_transitions(&ts);
         assert_eq!(p.len(), 2);
+        assert_eq!(p.0.len(), 2 * TRANSITION_BYTES);
         assert_eq!(p.iter().collect::<Vec<_>>(), ts);
     }
 
@@ -272,6 +328,7 @@ mod tests {
             action: 3,
             outcome: 4,
             reward: -0.5,
+            displacement: None,
         };
         let bad = [
             Transition {
@@ -289,6 +346,37 @@ mod tests {
                 ..good
             },
         ];
+        let measured = Transition {
+            displacement: Some(Displacement {
+                forward_m: 0.2,
+                lateral_m: -0.05,
+                turn_rad: 0.3,
+                wall_contact: true,
+            }),
+            ..good
+        };
+        let moved = |forward_m| Transition {
+            displacement: Some(Displacement {
+                forward_m,
+                ..Displacement::default()
+            }),
+            ..good
+        };
+        let bad = bad.into_iter().chain([
+            moved(f32::NAN),
+            moved(10.01),
+            moved(f32::NEG_INFINITY),
+            Transition {
+                displacement: Some(Displacement {
+                    turn_rad: -3.15,
+                    ..Displacement::default()
+                }),
+                ..good
+            },
+        ]);
+        assert!(
+            PackedTransitions::from_transitions(&[good, measured, moved(-9.9)]).all_valid(&spec)
+        );
         assert!(PackedTransitions::from_transitions(&[good; 9]).all_valid(&spec));
         assert!(PackedTransitions::default().all_valid(&spec));
         for b in bad {
@@ -302,5 +390,31 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn records_with_bad_flags_are_refused() {
+        let spec = RamSpec {
+            n_states: 4,
+            n_actions: 4,
+            n_outcomes: 5,
+        };
+        let t = Transition::discrete(1, 2, 3, 0.5);
+        let record = PackedTransitions::from_transitions(&[t]).0.into_owned();
+        assert!(PackedTransitions(Cow::Owned(record.clone())).all_valid(&spec));
+        let with = |edit: fn(&mut Vec<u8>)| {
+            let mut r = record.clone();
+            edit(&mut r);
+            PackedTransitions(Cow::Owned(r)).all_valid(&spec)
+        };
+        // An unknown flag bit; a wall bit without a displacement; floats without one.
+        assert!(!with(|r| r[12] = 4));
+        assert!(!with(|r| r[12] = WALL_CONTACT));
+        assert!(!with(|r| r[13..17].copy_from_slice(&0.1f32.to_le_bytes())));
+        // With the displacement bit the same floats are a displacement.
+        assert!(with(|r| {
+            r[12] = HAS_DISPLACEMENT | WALL_CONTACT;
+            r[13..17].copy_from_slice(&0.1f32.to_le_bytes());
+        }));
     }
 }

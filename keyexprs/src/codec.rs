@@ -6,18 +6,20 @@ use crate::{Ack, Policy, TransitionBatch};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// The schema version of every postcard message on the `v1` keys.
-pub const SCHEMA_VERSION: u16 = 1;
+/// The schema version of every message on the `v1` keys. Version 2 added the body's
+/// displacement and the wall-contact flag to every packed transition
+/// ([`crate::TRANSITION_BYTES`]); a version-1 payload is refused as [`CodecError::WrongSchema`].
+pub const SCHEMA_VERSION: u16 = 2;
 
 /// Encoding string of [`TransitionBatch`] payloads.
 pub const TRANSITIONS_ENCODING: &str =
-    "application/octet-stream;snake-rl/TransitionBatch/postcard/v1";
+    "application/octet-stream;snake-rl/TransitionBatch/postcard/v2";
 /// Encoding string of postcard [`Policy`] payloads.
-pub const POLICY_ENCODING: &str = "application/octet-stream;snake-rl/Policy/postcard/v1";
+pub const POLICY_ENCODING: &str = "application/octet-stream;snake-rl/Policy/postcard/v2";
 /// Encoding string of [`Ack`] payloads.
-pub const ACK_ENCODING: &str = "application/octet-stream;snake-rl/Ack/postcard/v1";
+pub const ACK_ENCODING: &str = "application/octet-stream;snake-rl/Ack/postcard/v2";
 /// Encoding string of the JSON policy (`policy/latest?format=json`).
-pub const POLICY_JSON_ENCODING: &str = "application/json;snake-rl/Policy/v1";
+pub const POLICY_JSON_ENCODING: &str = "application/json;snake-rl/Policy/v2";
 /// Encoding string of the JSON stats.
 pub const STATS_ENCODING: &str = "application/json;snake-rl/Stats/v1";
 
@@ -96,7 +98,7 @@ pub fn from_json<'a, T: Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, CodecErro
 mod tests {
     use super::*;
     use crate::{PackedTransitions, RunAck, Source};
-    use agents::model::Transition;
+    use agents::model::{Displacement, Transition};
     use proptest::prelude::*;
     use std::borrow::Cow;
 
@@ -133,26 +135,45 @@ mod tests {
     }
 
     fn transition() -> impl Strategy<Value = Transition> {
-        (any::<u32>(), any::<u16>(), any::<u16>(), -1e6f32..1e6).prop_map(
-            |(state, action, outcome, reward)| Transition {
-                state,
-                action,
-                outcome,
-                reward,
-            },
+        let displacement = proptest::option::of(
+            (-10f32..10.0, -10f32..10.0, -3.1f32..3.1, any::<bool>()).prop_map(
+                |(forward_m, lateral_m, turn_rad, wall_contact)| Displacement {
+                    forward_m,
+                    lateral_m,
+                    turn_rad,
+                    wall_contact,
+                },
+            ),
+        );
+        (
+            any::<u32>(),
+            any::<u16>(),
+            any::<u16>(),
+            -1e6f32..1e6,
+            displacement,
         )
+            .prop_map(
+                |(state, action, outcome, reward, displacement)| Transition {
+                    state,
+                    action,
+                    outcome,
+                    reward,
+                    displacement,
+                },
+            )
     }
 
     #[test]
     fn wrong_schema_is_told_apart_from_garbage() {
         let mut b = batch(&[], "w", 0);
-        b.schema_version = 2;
+        // A batch of the schema before the displacement was added.
+        b.schema_version = 1;
         let bytes = encode(&b).unwrap();
         assert_eq!(
             decode::<TransitionBatch>(&bytes),
             Err(CodecError::WrongSchema {
-                got: 2,
-                expected: 1
+                got: 1,
+                expected: 2
             })
         );
         assert!(matches!(
@@ -169,6 +190,7 @@ mod tests {
                 action: 1,
                 outcome: 1,
                 reward: 0.0,
+                displacement: None,
             }],
             "w",
             0,

@@ -8,7 +8,7 @@
 //! ```
 //!
 //! Both inputs are JSON so that a motion-capture relay or an operator's script in any
-//! language can send them (`{"schema_version":1,"engage":true,"reason":"operator"}`).
+//! language can send them (`{"schema_version":2,"engage":true,"reason":"operator"}`).
 
 use crate::stats::WorkerStats;
 use serde::{Deserialize, Serialize};
@@ -160,10 +160,10 @@ mod tests {
     #[test]
     fn estop_json_is_what_a_script_sends() {
         let e: EStop =
-            serde_json::from_str(r#"{"schema_version":1,"engage":true,"reason":"op"}"#).unwrap();
+            serde_json::from_str(r#"{"schema_version":2,"engage":true,"reason":"op"}"#).unwrap();
         assert!(e.engage);
         let p: PoseMsg =
-            serde_json::from_str(r#"{"schema_version":1,"x":1.0,"y":2.0,"theta":0.5}"#).unwrap();
+            serde_json::from_str(r#"{"schema_version":2,"x":1.0,"y":2.0,"theta":0.5}"#).unwrap();
         assert!(p.is_finite());
     }
 }

@@ -160,6 +160,7 @@ impl Bridge {
             max_duty: cfg.max_duty,
             limits,
             pose_from_hardware: cfg.pose == PoseSourceKind::Hardware,
+            wall_margin_m: cfg.wall_margin_m,
         };
         let (fin_tx, fin_rx) = mpsc::channel::<Finished>();
         let controller = Controller::new(backend.hardware, params, inputs.clone(), fin_tx);

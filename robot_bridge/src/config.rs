@@ -23,6 +23,10 @@ pub struct BridgeConfig {
     pub policy_max_age_s: f64,
     /// A pose older than this (s) brings a safe stop. Default 0.25.
     pub pose_timeout_s: f64,
+    /// A primitive during which the body's centre of mass came closer than this to the
+    /// arena's edge is flagged as wall contact (the learner keeps it out of the type
+    /// likelihood), m. Default 0.24, half the body's length.
+    pub wall_margin_m: f64,
     /// While this file exists the bridge is e-stopped (checked every 2 ms).
     pub estop_file: Option<PathBuf>,
     /// The journal of real transitions.
@@ -47,6 +51,7 @@ impl Default for BridgeConfig {
             max_duty: 0.9,
             policy_max_age_s: 30.0,
             pose_timeout_s: 0.25,
+            wall_margin_m: 0.24,
             estop_file: None,
             journal: JournalConfig::default(),
             batch: 1,
@@ -221,6 +226,12 @@ impl BridgeConfig {
                 return bad(format!("{name} = {v} must be finite and > 0"));
             }
         }
+        if !(self.wall_margin_m.is_finite() && (0.0..=10.0).contains(&self.wall_margin_m)) {
+            return bad(format!(
+                "wall_margin_m = {} must be in [0, 10]",
+                self.wall_margin_m
+            ));
+        }
         if self.batch == 0 {
             return bad("batch must be >= 1".into());
         }
@@ -280,6 +291,7 @@ mod tests {
             r#"{"control_hz": 0}"#,
             r#"{"id": "a/b"}"#,
             r#"{"pose_timeout_s": -1}"#,
+            r#"{"wall_margin_m": -0.1}"#,
         ] {
             let c: BridgeConfig = serde_json::from_str(bad).unwrap();
             assert!(c.validate().is_err(), "{bad}");

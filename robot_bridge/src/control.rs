@@ -22,7 +22,6 @@ use crate::safety::{assess, SafetyInputs, SafetyLimits, SafetyTracker};
 use agents::envs::snake::{MotionPrimitive, N_LINKS};
 use agents::model::{ActionId, StateId, Transition};
 use keyexprs::{JitterStats, SafetyState};
-use std::f64::consts::{PI, TAU};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
@@ -81,6 +80,8 @@ pub struct ControlParams {
     pub limits: SafetyLimits,
     /// Whether the hardware gives the pose.
     pub pose_from_hardware: bool,
+    /// Closer than this to the arena's edge (m) the body counts as touching the wall.
+    pub wall_margin_m: f64,
 }
 
 /// The primitive being held.
@@ -88,7 +89,10 @@ pub struct ControlParams {
 struct Running {
     state: StateId,
     action: ActionId,
-    heading0: f64,
+    /// The pose the primitive began at.
+    start: Pose2,
+    /// Whether the pose came within the wall margin during the primitive.
+    near_wall: bool,
     primitive: MotionPrimitive,
     policy_version: u64,
     tick: u64,
@@ -291,7 +295,8 @@ impl Controller {
                 Running {
                     state: s,
                     action: a,
-                    heading0: pose.theta,
+                    start: pose,
+                    near_wall: false,
                     primitive: MotionPrimitive::new(
                         prim.amplitude.min(self.p.max_duty),
                         prim.offset,
@@ -315,6 +320,7 @@ impl Controller {
         self.vented = false;
         let run = Running {
             tick: run.tick + 1,
+            near_wall: run.near_wall || self.near_wall(pose),
             ..run
         };
         if run.tick < self.ticks_per_primitive {
@@ -333,14 +339,20 @@ impl Controller {
 
     fn finish(&mut self, run: Running, after: Pose2) {
         let next = self.discretise(after);
-        let turned = (after.theta - run.heading0 + PI).rem_euclid(TAU) - PI;
-        let (outcome, _saturated) = self.p.mdp.grid.observe(run.state, next, turned);
+        let near_wall = run.near_wall || self.near_wall(after);
+        let displacement = run.start.displacement_to(after, near_wall);
+        let (outcome, _saturated) =
+            self.p
+                .mdp
+                .grid
+                .observe(run.state, next, displacement.turn_rad as f64);
         let done = self.p.mdp.spec.task.terminal[next as usize];
         let transition = Transition {
             state: run.state,
             action: run.action,
             outcome,
             reward: self.p.mdp.spec.task.reward(next as usize) as f32,
+            displacement: Some(displacement),
         };
         self.transitions += 1;
         if self
@@ -369,6 +381,11 @@ impl Controller {
 
     fn discretise(&self, pose: Pose2) -> StateId {
         self.p.mdp.discretise(pose)
+    }
+
+    /// Whether `pose` is within the wall margin of the arena's edge.
+    fn near_wall(&self, pose: Pose2) -> bool {
+        self.p.mdp.grid.wall_clearance(self.p.mdp.cell_m, pose) < self.p.wall_margin_m
     }
 
     fn publish_status(&self, now: Instant) {

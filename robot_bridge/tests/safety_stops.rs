@@ -3,49 +3,18 @@
 //! lost pose. Latency is measured from just before the command is sent to the instant the
 //! virtual valves were vented (the robot's valve probe).
 
+mod common;
+
 use agents::envs::snake::Pose2;
-use keyexprs::runtime::{free_port, Mode, ZenohArgs};
+use common::{bridge_and_peer, config, dir, policy};
+use keyexprs::runtime::ZenohArgs;
 use keyexprs::{EStop, SafetyState};
-use keyexprs::{FleetKeys, Policy, SCHEMA_VERSION};
+use keyexprs::{FleetKeys, SCHEMA_VERSION};
 use robot_bridge::config::PoseSourceKind;
-use robot_bridge::{Bridge, BridgeConfig};
-use sim::config::SimConfig;
-use std::path::PathBuf;
+use robot_bridge::Bridge;
 use std::time::{Duration, Instant};
 
 const PERIOD: Duration = Duration::from_micros(16_667);
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("bridge-safety-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn config(name: &str) -> BridgeConfig {
-    let mut c = BridgeConfig::default();
-    c.journal.dir = dir(name).join("journal");
-    c
-}
-
-/// A policy for the default snake MDP that always takes the fastest primitive.
-fn policy(fleet: &str, version: u64) -> Policy {
-    let spec = SimConfig::default().task().spec();
-    let n = spec.ram.spec().n_states;
-    Policy {
-        schema_version: SCHEMA_VERSION,
-        fleet: fleet.into(),
-        env_hash: spec.fingerprint(),
-        version,
-        agent: "test".into(),
-        actions: vec![7; n],
-        values: vec![0.0; n],
-        knownness: vec![0.0; n],
-        types: vec![0; n],
-        n_types: 1,
-        sim_transitions: 0,
-        real_transitions: 0,
-    }
-}
 
 /// The JSON `cmd/estop` message that engages or releases the e-stop.
 fn estop(engage: bool) -> Vec<u8> {
@@ -76,25 +45,10 @@ fn local() -> ZenohArgs {
 #[tokio::test(flavor = "multi_thread")]
 async fn estop_vents_within_one_period() {
     let fleet = "estop";
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
     let mut cfg = config("estop");
     let estop_file = dir("estop").join("ESTOP");
     cfg.estop_file = Some(estop_file.clone());
-    let zargs = ZenohArgs {
-        fleet: fleet.into(),
-        listen: vec![endpoint.clone()],
-        ..ZenohArgs::default()
-    };
-    let bridge = Bridge::start(cfg, &zargs, Duration::ZERO).await.unwrap();
-    let operator = ZenohArgs {
-        fleet: fleet.into(),
-        connect: vec![endpoint],
-        mode: Some(Mode::Peer),
-        ..ZenohArgs::default()
-    }
-    .open()
-    .await
-    .unwrap();
+    let (bridge, operator) = bridge_and_peer(fleet, cfg).await;
     let keys = FleetKeys::new(fleet).unwrap();
     let publisher = operator.declare_publisher(keys.estop()).await.unwrap();
     let probe = bridge.probe().unwrap().clone();

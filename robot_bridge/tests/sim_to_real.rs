@@ -58,6 +58,7 @@ fn sample(cfg: &SimConfig, seed: u64, samples: usize) -> CountTable {
                 action: a,
                 outcome: step.transition.outcome,
                 reward: 0.0,
+                displacement: None,
             };
             table.observe(&t, 1.0).unwrap();
         }

@@ -7,6 +7,8 @@
 //!   dynamics driven by the Eq. 1 gait, and the validation curvature wave.
 //! - [`world`]: many isolated snakes per Rapier world, worlds on several threads.
 //! - [`sensors`]: noisy per-link curvature sensors.
+//! - [`separability`]: how many samples per state tell two terrains apart (the
+//!   `separability` benchmark).
 //! - [`mdp`]: the snake MDP stepped by physics ([`mdp::SnakeMdp`]; [`mdp::MultiSnakeMdp`] for
 //!   many snakes in one world). Its geometry, task and gait are `agents::envs::snake`'s.
 //! - [`worker`] (feature `worker`): the `sim-worker` process.
@@ -17,6 +19,7 @@ pub mod mdp;
 #[cfg(feature = "cli")]
 pub mod render;
 pub mod sensors;
+pub mod separability;
 pub mod snake;
 pub mod terrain;
 #[cfg(feature = "worker")]

@@ -2,12 +2,15 @@
 //! discrete relocation action model of `agents::envs::snake`.
 //!
 //! After each held primitive the snake's pose is discretised on its grid and the observed
-//! outcome is `zeta(s, s')`; a relocation longer than one cell (or a half turn) is saturated
-//! and counted in [`MdpStats::saturated`]: then `eta(s, o)` is the nearest representable state,
-//! while the reported next state is always the true discretised pose. The physical arena has
-//! walls at the grid edge too (see `Terrain::wall_force`), so a snake at a wall observes the
-//! same clamped relocation as `eta`. Rewards come from the task of the config
-//! (`SimConfig::task`); the terrain types stay hidden.
+//! outcome is `zeta(s, s')`. The transition also carries the body's continuous
+//! [`agents::model::Displacement`] over the primitive (centre of mass and chord heading, in
+//! the start pose's frame) and whether a wall pushed the body meanwhile. A relocation longer
+//! than one cell (or a half turn) is saturated and counted in [`MdpStats::saturated`]: then
+//! `eta(s, o)` is the nearest representable state, while the reported next state is always
+//! the true discretised pose. The physical arena has walls at the grid edge too (see
+//! `Terrain::wall_force`), so a snake at a wall observes the same clamped relocation as
+//! `eta`. Rewards come from the task of the config (`SimConfig::task`); the terrain types
+//! stay hidden.
 
 use crate::config::SimConfig;
 use crate::sensors::CurvatureSensor;
@@ -20,7 +23,7 @@ use agents::hash::stream_seed;
 use agents::model::{ActionId, EnvSpec, StateId, Transition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::sync::Arc;
 
 /// Counters of the snakes' steps.
@@ -150,7 +153,7 @@ impl MultiSnakeMdp {
         let prims = &cfg.mdp.primitives;
         let n_actions = prims.len();
         let mut taken = Vec::with_capacity(self.len());
-        let mut start_heading = Vec::with_capacity(self.len());
+        let mut start_pose = Vec::with_capacity(self.len());
         for k in 0..self.len() {
             let mut a = actions.get(k).or(actions.last()).copied().unwrap_or(0) as usize;
             if a >= n_actions {
@@ -166,21 +169,22 @@ impl MultiSnakeMdp {
                 },
             );
             taken.push(a as ActionId);
-            start_heading.push(self.world.snake(k).heading(self.world.physics()));
+            start_pose.push(self.world.snake(k).pose(self.world.physics()));
         }
         self.world.run(cfg.steps_per_primitive());
         (0..self.len())
-            .map(|k| self.finish_step(k, taken[k], start_heading[k], &cfg))
+            .map(|k| self.finish_step(k, taken[k], start_pose[k], &cfg))
             .collect()
     }
 
-    fn finish_step(&mut self, k: usize, action: ActionId, heading0: f64, cfg: &SimConfig) -> Step {
+    fn finish_step(&mut self, k: usize, action: ActionId, start: Pose2, cfg: &SimConfig) -> Step {
         let s = self.states[k];
-        let pose = self.world.snake(k).pose(self.world.physics());
+        let snake = self.world.snake(k);
+        let pose = snake.pose(self.world.physics());
+        let displacement = start.displacement_to(pose, snake.touched_wall());
         let terrain = Arc::clone(self.world.terrain(k));
         let next = self.grid.discretise(terrain.cell_m(), pose);
-        let turned = wrap_angle(pose.theta - heading0);
-        let (outcome, saturated) = self.grid.observe(s, next, turned);
+        let (outcome, saturated) = self.grid.observe(s, next, displacement.turn_rad as f64);
         self.stats.transitions += 1;
         self.stats.saturated += saturated as u64;
         let reward = self.spec.task.reward(next as usize);
@@ -200,6 +204,7 @@ impl MultiSnakeMdp {
                 action,
                 outcome,
                 reward: reward as f32,
+                displacement: Some(displacement),
             },
             next: state_after,
             done,
@@ -226,10 +231,6 @@ pub fn start_pose(cfg: &SimConfig, cell_m: f64, rng: &mut ChaCha8Rng) -> Pose2 {
         y: (m.start_cell[1] as f64 + 0.5 + 0.5 * u()) * c,
         theta: m.start_heading as f64 * FRAC_PI_2 + FRAC_PI_4 * u(),
     }
-}
-
-fn wrap_angle(a: f64) -> f64 {
-    (a + PI).rem_euclid(TAU) - PI
 }
 
 /// The snake MDP with one snake: `sim-worker --env snake`'s environment.

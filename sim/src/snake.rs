@@ -84,6 +84,8 @@ pub struct Snake {
     /// the joints' acceleration for the friction predictor).
     last_velocity: Vec<[f64; 2]>,
     last_force: Vec<[f64; 2]>,
+    /// Whether a wall has pushed any segment since the drive began.
+    touched_wall: bool,
 }
 
 impl Snake {
@@ -139,6 +141,7 @@ impl Snake {
             drive_time: 0.0,
             last_velocity: vec![[0.0; 2]; n_seg],
             last_force: vec![[0.0; 2]; n_seg],
+            touched_wall: false,
         };
         snake.reset(world, pose);
         snake
@@ -182,6 +185,13 @@ impl Snake {
         self.drive = drive;
         self.drive_time = 0.0;
         self.next_pwm_sample = 0.0;
+        self.touched_wall = false;
+    }
+
+    /// Whether the arena's wall has pushed the body since the current drive began (set by
+    /// [`Snake::set_drive`], so for the MDP: during the primitive being held).
+    pub fn touched_wall(&self) -> bool {
+        self.touched_wall
     }
 
     /// Advances the actuators by `dt` and sets joint targets and surface forces for the next
@@ -253,6 +263,7 @@ impl Snake {
             let (px, py) = (p.x as f64, p.y as f64);
             let f = surface_force(&e, terrain.surface_at(px, py), cfg.gravity, dt);
             let w = terrain.wall_force([px, py], v, m, dt);
+            self.touched_wall |= w != [0.0, 0.0];
             let total = [f[0] + w[0], f[1] + w[1]];
             rb.reset_forces(false);
             rb.add_force(Vector::new(total[0] as f32, total[1] as f32), false);

@@ -226,3 +226,47 @@ fn smooth_floor_outcomes_differ_from_carpet() {
         .count();
     assert!(rejections >= 90, "power only {rejections}%");
 }
+
+/// Every transition carries the body's displacement over its own primitive, in the start
+/// pose's frame, and the wall flag tells a snake pressing into the arena's wall from one in
+/// the middle.
+#[test]
+fn transitions_carry_the_displacement_and_wall_contact() {
+    let mut b = MultiSnakeMdp::new(SimConfig::default(), 11, 6).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let pose = |b: &MultiSnakeMdp, k: usize| b.world().snake(k).pose(b.world().physics());
+    let mut moved = 0.0f32;
+    for _ in 0..20 {
+        let before: Vec<_> = (0..6).map(|k| pose(&b, k)).collect();
+        let a: Vec<ActionId> = (0..6).map(|_| rng.random_range(0..9)).collect();
+        for (k, st) in b.step(&a).iter().enumerate() {
+            let d = st
+                .transition
+                .displacement
+                .expect("the snake measures its displacement");
+            if st.done {
+                continue;
+            }
+            let want = before[k].displacement_to(pose(&b, k), d.wall_contact);
+            for (got, want) in d.components().iter().zip(want.components()) {
+                assert!((got - want).abs() < 1e-5, "{d:?} vs {want:?}");
+            }
+            moved = moved.max(d.forward_m.hypot(d.lateral_m));
+        }
+    }
+    assert!(moved > 0.05, "no snake moved more than {moved} m");
+
+    let touched = |start_cell: [usize; 2], start_heading: usize| {
+        let mut cfg = SimConfig::default();
+        cfg.mdp.start_cell = start_cell;
+        cfg.mdp.start_heading = start_heading;
+        let mut b = MultiSnakeMdp::new(cfg, 3, 4).unwrap();
+        b.step(&[7])
+            .iter()
+            .filter(|st| st.transition.displacement.unwrap().wall_contact)
+            .count()
+    };
+    // Facing -x from the first column: the fastest straight primitive drives into the wall.
+    assert_eq!(touched([0, 3], 2), 4);
+    assert_eq!(touched([3, 3], 0), 0);
+}

@@ -61,6 +61,7 @@ fn time_updates(
             action: rng.random_range(0..spec.n_actions) as u16,
             outcome: rng.random_range(0..spec.n_outcomes) as u16,
             reward: 0.0,
+            displacement: None,
         };
         learner.observe(&t, 1.0).expect("valid transition");
         let start = Instant::now();
@@ -93,6 +94,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     action: a as u16,
                     outcome: o as u16,
                     reward: 0.0,
+                    displacement: None,
                 },
                 1.0,
             )?;

@@ -349,6 +349,7 @@ mod tests {
                     action: a,
                     outcome: o,
                     reward: 0.0,
+                    displacement: None,
                 };
                 counts.observe(&t, 1.0).unwrap();
             }

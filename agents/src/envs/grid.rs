@@ -259,6 +259,7 @@ impl Environment for GridWorld {
                 action: a as ActionId,
                 outcome: outcome as u16,
                 reward: reward as f32,
+                displacement: None,
             },
             next: self.state,
             done,

@@ -67,6 +67,7 @@ impl PlantedModel {
                         action: a as u16,
                         outcome: o,
                         reward: 0.0,
+                        displacement: None,
                     },
                     1.0,
                 )?;

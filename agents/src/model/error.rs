@@ -38,6 +38,16 @@ pub enum RamError {
         /// Its value.
         value: f64,
     },
+    /// A value outside the range the model accepts.
+    #[error("{what} is {value}, beyond its bound {bound}")]
+    OutOfBounds {
+        /// Which quantity.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// The largest magnitude accepted.
+        bound: f64,
+    },
     /// A weight that is negative.
     #[error("weight {0} is negative")]
     NegativeWeight(f64),

@@ -2,11 +2,13 @@
 //!
 //! `P(s' | s, a) = sum over o with eta(s, o) = s' of sum_k beta_sk T_k(a)[o]` (Leffler et al.
 //! 2007): [`Ram`] holds `eta` and `zeta`, [`CountTable`] the sufficient statistics
-//! `n[s][a][o]`, [`Transition`] one observed `(s, a, o, r)`, [`Task`] and [`EnvSpec`] the
+//! `n[s][a][o]`, [`Transition`] one observed `(s, a, o, r)` with the body's continuous [`Displacement`]
+//! where the environment measures one, [`Task`] and [`EnvSpec`] the
 //! rewards and the spec whose fingerprint is the environment hash on the wire, and
 //! [`SimToReal`] the rule that merges simulated and real counts.
 
 mod counts;
+mod displacement;
 mod error;
 mod ram;
 mod sim_to_real;
@@ -14,6 +16,7 @@ mod task;
 mod transition;
 
 pub use counts::{check_weight, CountTable};
+pub use displacement::Displacement;
 pub use error::RamError;
 pub use ram::{ActionId, OutcomeId, Ram, RamSpec, StateId};
 pub use sim_to_real::SimToReal;

@@ -81,6 +81,7 @@ mod tests {
             action: 0,
             outcome: o,
             reward: 0.0,
+            displacement: None,
         };
         let mut sim = CountTable::new(spec);
         for _ in 0..1000 {

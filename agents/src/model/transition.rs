@@ -1,8 +1,8 @@
 //! One observed step `(s, a, o, r)`: the paper's data point `d = (s, a, s') = (s, a, zeta(s, s'))`,
 //! with the outcome recorded directly by the environment.
 
-use crate::model::RamError;
 use crate::model::{ActionId, OutcomeId, RamSpec, StateId};
+use crate::model::{Displacement, RamError};
 use serde::{Deserialize, Serialize};
 
 /// One observed relocation.
@@ -16,10 +16,25 @@ pub struct Transition {
     pub outcome: OutcomeId,
     /// The reward received.
     pub reward: f32,
+    /// The body's continuous displacement over the primitive, where the environment measures
+    /// one (the snake, sim or real); `None` on the grid.
+    pub displacement: Option<Displacement>,
 }
 
 impl Transition {
-    /// Checks every index against `spec` and that the reward is finite.
+    /// A transition without a measured displacement (the grid's kind).
+    pub fn discrete(state: StateId, action: ActionId, outcome: OutcomeId, reward: f32) -> Self {
+        Transition {
+            state,
+            action,
+            outcome,
+            reward,
+            displacement: None,
+        }
+    }
+
+    /// Checks every index against `spec`, that the reward is finite and that a displacement
+    /// passes [`Displacement::validate`].
     pub fn validate(&self, spec: &RamSpec) -> Result<(), RamError> {
         spec.check_state(self.state)?;
         spec.check_action(self.action)?;
@@ -30,6 +45,9 @@ impl Transition {
                 value: self.reward as f64,
             });
         }
-        Ok(())
+        match &self.displacement {
+            Some(d) => d.validate(),
+            None => Ok(()),
+        }
     }
 }

@@ -11,7 +11,7 @@
 
 use super::cluster::{env, FLEET, SENDERS};
 use super::report::FaultReport;
-use agents::model::{RamSpec, Transition};
+use agents::model::{Displacement, RamSpec, Transition};
 use keyexprs::{encode, BatchStamp, FleetKeys, PackedTransitions, Source, SCHEMA_VERSION};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,7 +25,7 @@ pub enum Hostile {
     Garbage,
     /// A well-formed batch cut short.
     Truncated,
-    /// Another schema version.
+    /// Another schema version (the one before this, or a future one).
     WrongSchema,
     /// Another environment spec.
     WrongEnvHash,
@@ -35,6 +35,8 @@ pub enum Hostile {
     OutOfRange,
     /// A non-finite reward.
     NanReward,
+    /// A body displacement that is not finite or beyond its bound.
+    BadDisplacement,
     /// A worker id that is not a key segment.
     BadWorkerId,
     /// One megabyte of random bytes.
@@ -43,7 +45,7 @@ pub enum Hostile {
 
 impl Hostile {
     /// Every kind.
-    pub const ALL: [Hostile; 9] = [
+    pub const ALL: [Hostile; 10] = [
         Hostile::Garbage,
         Hostile::Truncated,
         Hostile::WrongSchema,
@@ -51,6 +53,7 @@ impl Hostile {
         Hostile::WrongFleet,
         Hostile::OutOfRange,
         Hostile::NanReward,
+        Hostile::BadDisplacement,
         Hostile::BadWorkerId,
         Hostile::Oversize,
     ];
@@ -65,6 +68,7 @@ impl Hostile {
             Hostile::WrongFleet => "wrong_fleet",
             Hostile::OutOfRange => "out_of_range",
             Hostile::NanReward => "nan_reward",
+            Hostile::BadDisplacement => "bad_displacement",
             Hostile::BadWorkerId => "bad_worker_id",
             Hostile::Oversize => "oversize",
         }
@@ -96,6 +100,7 @@ impl Target {
             action: (rng.next_u32() % self.spec.n_actions as u32) as u16,
             outcome: (rng.next_u32() % self.spec.n_outcomes as u32) as u16,
             reward: 0.0,
+            displacement: None,
         };
         let mut ts: Vec<Transition> = (0..1 + rng.random_range(0..40))
             .map(|_| good(rng))
@@ -120,7 +125,11 @@ impl Target {
             Hostile::Oversize => return random(rng, 1 << 20),
             Hostile::Truncated => {}
             Hostile::WrongSchema => {
-                b.schema_version = SCHEMA_VERSION + 1 + rng.random_range(0..100)
+                b.schema_version = if rng.random_bool(0.5) {
+                    SCHEMA_VERSION - 1
+                } else {
+                    SCHEMA_VERSION + 1 + rng.random_range(0..100)
+                }
             }
             Hostile::WrongEnvHash => b.env_hash = self.env_hash ^ 0xa5a5_5a5a_0ff0_f00f,
             Hostile::WrongFleet => b.fleet = Cow::Owned(format!("{}-other", self.fleet)),
@@ -135,6 +144,14 @@ impl Target {
             Hostile::NanReward => {
                 let i = rng.random_range(0..ts.len());
                 ts[i].reward = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY][i % 3];
+            }
+            Hostile::BadDisplacement => {
+                let i = rng.random_range(0..ts.len());
+                let bad = [f32::NAN, f32::INFINITY, 2.0 * Displacement::MAX_M][i % 3];
+                ts[i].displacement = Some(Displacement {
+                    forward_m: bad,
+                    ..Displacement::default()
+                });
             }
             Hostile::BadWorkerId => b.worker_id = Cow::Borrowed("../../learner"),
         }

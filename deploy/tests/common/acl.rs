@@ -217,6 +217,7 @@ pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
             action: 0,
             outcome: 0,
             reward: 0.0,
+            displacement: None,
         };
         FORGED_TRANSITIONS
     ];

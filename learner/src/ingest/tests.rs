@@ -1,9 +1,10 @@
 //! The ingest core as a whole: folding, de-duplication, acknowledgements, rejections, lag.
 
 use super::{IngestConfig, IngestOutcome, Ingestor, Reject};
-use agents::model::{RamSpec, Transition};
+use agents::model::{Displacement, RamSpec, Transition};
 use keyexprs::{
     encode, BatchStamp, PackedTransitions, RejectCounts, RunAck, Source, TransitionBatch,
+    SCHEMA_VERSION,
 };
 use std::borrow::Cow;
 
@@ -40,6 +41,7 @@ fn t(state: u32, action: u16, outcome: u16) -> Transition {
         action,
         outcome,
         reward: 0.0,
+        displacement: None,
     }
 }
 
@@ -87,10 +89,16 @@ fn each_bad_kind_has_its_counter_and_leaves_counts_alone() {
         reward: f32::NAN,
         ..t(0, 0, 0)
     }]);
-    assert!(matches!(
-        ing.ingest(b"\x01garbage"),
-        Err(Reject::Malformed(_))
-    ));
+    let mut flung = batch(0, &[t(0, 0, 0)]);
+    flung.transitions = PackedTransitions::from_transitions(&[Transition {
+        displacement: Some(Displacement {
+            lateral_m: 1e6,
+            ..Displacement::default()
+        }),
+        ..t(0, 0, 0)
+    }]);
+    let garbage = [&[SCHEMA_VERSION as u8][..], b"garbage"].concat();
+    assert!(matches!(ing.ingest(&garbage), Err(Reject::Malformed(_))));
     assert!(matches!(
         ing.ingest(&encode(&schema).unwrap()),
         Err(Reject::WrongSchema { got: 9 })
@@ -111,6 +119,10 @@ fn each_bad_kind_has_its_counter_and_leaves_counts_alone() {
         ing.ingest(&encode(&nan).unwrap()),
         Err(Reject::Invalid { .. })
     ));
+    assert!(matches!(
+        ing.ingest(&encode(&flung).unwrap()),
+        Err(Reject::Invalid { .. })
+    ));
     assert_eq!(
         ing.state().rejected,
         RejectCounts {
@@ -118,7 +130,7 @@ fn each_bad_kind_has_its_counter_and_leaves_counts_alone() {
             wrong_schema: 1,
             wrong_env_hash: 1,
             wrong_fleet: 1,
-            invalid: 2
+            invalid: 3
         }
     );
     assert_eq!(ing.state().sim.total(), 0.0);

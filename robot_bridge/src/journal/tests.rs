@@ -11,6 +11,7 @@ pub(crate) fn batch_bytes(run_id: u64, seq: u64, n: usize) -> Vec<u8> {
             action: 1,
             outcome: 2,
             reward: -0.01,
+            displacement: None,
         })
         .collect();
     let stamp = BatchStamp {

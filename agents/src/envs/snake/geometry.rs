@@ -11,7 +11,7 @@
 //! in the direction the body actually turned).
 
 use super::relocation::{Relocation, N_OUTCOMES};
-use crate::model::{OutcomeId, Ram, RamSpec, StateId};
+use crate::model::{Displacement, OutcomeId, Ram, RamSpec, StateId};
 use std::f64::consts::FRAC_PI_2;
 
 /// Number of heading sectors.
@@ -29,6 +29,18 @@ pub struct Pose2 {
     pub y: f64,
     /// Heading, rad.
     pub theta: f64,
+}
+
+impl Pose2 {
+    /// The body's displacement from this pose to `end`, in this pose's frame
+    /// ([`Displacement::between`]), with `wall_contact` as measured over it.
+    pub fn displacement_to(self, end: Pose2, wall_contact: bool) -> Displacement {
+        Displacement::between(
+            [self.x, self.y, self.theta],
+            [end.x, end.y, end.theta],
+            wall_contact,
+        )
+    }
 }
 
 /// A decoded state.
@@ -52,6 +64,13 @@ pub struct SnakeGrid {
 }
 
 impl SnakeGrid {
+    /// The distance from `pose`'s position to the nearest edge of the `nx x ny` arena of
+    /// `cell_m` cells, m (negative outside it).
+    pub fn wall_clearance(&self, cell_m: f64, pose: Pose2) -> f64 {
+        let (w, h) = (self.nx as f64 * cell_m, self.ny as f64 * cell_m);
+        pose.x.min(pose.y).min(w - pose.x).min(h - pose.y)
+    }
+
     /// Number of states `nx * ny * 4`.
     pub fn n_states(&self) -> usize {
         self.nx * self.ny * HEADING_SECTORS

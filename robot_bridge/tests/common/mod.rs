@@ -1,0 +1,65 @@
+//! Shared by the in-process bridge tests: scratch directories, a bridge config, a policy, and
+//! a bridge with a peer session connected to it.
+
+use keyexprs::runtime::{free_port, Mode, ZenohArgs};
+use keyexprs::{Policy, SCHEMA_VERSION};
+use robot_bridge::{Bridge, BridgeConfig};
+use sim::config::SimConfig;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// A fresh scratch directory for test `name`.
+pub fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("bridge-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// The default bridge config (virtual robot) journaling under [`dir`].
+pub fn config(name: &str) -> BridgeConfig {
+    let mut c = BridgeConfig::default();
+    c.journal.dir = dir(name).join("journal");
+    c
+}
+
+/// A policy for the default snake MDP that always takes the fastest primitive.
+pub fn policy(fleet: &str, version: u64) -> Policy {
+    let spec = SimConfig::default().task().spec();
+    let n = spec.ram.spec().n_states;
+    Policy {
+        schema_version: SCHEMA_VERSION,
+        fleet: fleet.into(),
+        env_hash: spec.fingerprint(),
+        version,
+        agent: "test".into(),
+        actions: vec![7; n],
+        values: vec![0.0; n],
+        knownness: vec![0.0; n],
+        types: vec![0; n],
+        n_types: 1,
+        sim_transitions: 0,
+        real_transitions: 0,
+    }
+}
+
+/// A bridge of `fleet` with `cfg`, listening on a free loopback port, and a peer session
+/// (the operator's or the learner's side) connected to it.
+pub async fn bridge_and_peer(fleet: &str, cfg: BridgeConfig) -> (Bridge, zenoh::Session) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
+    let zargs = ZenohArgs {
+        fleet: fleet.into(),
+        listen: vec![endpoint.clone()],
+        ..ZenohArgs::default()
+    };
+    let bridge = Bridge::start(cfg, &zargs, Duration::ZERO).await.unwrap();
+    let peer = ZenohArgs {
+        fleet: fleet.into(),
+        connect: vec![endpoint],
+        mode: Some(Mode::Peer),
+        ..ZenohArgs::default()
+    }
+    .open()
+    .await
+    .unwrap();
+    (bridge, peer)
+}
