@@ -186,27 +186,25 @@ impl<'a> PackedTransitions<'a> {
     /// it at a fraction of the fold's cost.
     pub fn all_valid(&self, spec: &RamSpec) -> bool {
         let (s, a, o) = (spec.n_states, spec.n_actions, spec.n_outcomes);
-        let bounds = [
-            Displacement::MAX_M,
-            Displacement::MAX_M,
-            std::f32::consts::PI,
-        ];
+        let (max_m, max_turn) = (Displacement::MAX_M, std::f32::consts::PI);
         self.0.chunks_exact(TRANSITION_BYTES).fold(true, |ok, r| {
-            let t = unpack(r);
+            let state = u32::from_le_bytes([r[0], r[1], r[2], r[3]]);
+            let action = u16::from_le_bytes([r[4], r[5]]);
+            let outcome = u16::from_le_bytes([r[6], r[7]]);
+            let reward = f32::from_le_bytes([r[8], r[9], r[10], r[11]]);
             let flags = r[12];
-            let d = floats(r);
+            let [forward, lateral, turn] = floats(r);
             let has = flags & HAS_DISPLACEMENT != 0;
-            let d_ok = d
-                .iter()
-                .zip(bounds)
-                .fold(true, |ok, (x, b)| ok & (x.abs() <= b) & (has | (*x == 0.0)));
-            ok & ((t.state as usize) < s)
-                & ((t.action as usize) < a)
-                & ((t.outcome as usize) < o)
-                & t.reward.is_finite()
+            // `abs() <= bound` is false for NaN; a record without a displacement has zero bytes.
+            let bounded =
+                (forward.abs() <= max_m) & (lateral.abs() <= max_m) & (turn.abs() <= max_turn);
+            let blank = r[12..].iter().fold(0u8, |acc, &b| acc | b) == 0;
+            ok & ((state as usize) < s)
+                & ((action as usize) < a)
+                & ((outcome as usize) < o)
+                & reward.is_finite()
                 & (flags & !(HAS_DISPLACEMENT | WALL_CONTACT) == 0)
-                & (has | (flags & WALL_CONTACT == 0))
-                & d_ok
+                & ((has & bounded) | blank)
         })
     }
 }

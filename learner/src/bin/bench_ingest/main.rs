@@ -80,7 +80,7 @@ pub struct BenchArgs {
     /// Publishing workers (each its own Zenoh session).
     #[arg(long, default_value_t = 4)]
     pub workers: usize,
-    /// Transitions per batch (680: an 8 KiB payload).
+    /// Transitions per batch (680: a 17 KiB payload at 25 bytes a transition).
     #[arg(long, default_value_t = 680)]
     pub batch: usize,
     /// Unacknowledged batches a worker keeps in flight to the learner.
