@@ -16,6 +16,7 @@ mod keys;
 mod policy;
 mod robot;
 mod stats;
+mod upgrade;
 
 #[cfg(feature = "runtime")]
 pub mod runtime;
@@ -35,6 +36,7 @@ pub use robot::{
     POSE_ENCODING,
 };
 pub use stats::{LearnerStats, RejectCounts, WorkerLag, WorkerStats};
+pub use upgrade::{upgrade_batch, TransitionBatchV1, TRANSITION_BYTES_V1};
 
 /// A fresh random run id for this process (sequence numbers restart with it).
 pub fn new_run_id() -> u64 {

@@ -110,6 +110,8 @@ pub struct JournalStats {
     pub recovered_batches: u64,
     /// Bytes of torn or corrupt tails cut off at start.
     pub torn_bytes: u64,
+    /// Recovered batches of an earlier wire schema, upgraded to the current one at start.
+    pub upgraded_batches: u64,
     /// Times the bound stopped the robot from taking a new sample.
     pub full_stops: u64,
 }

@@ -124,6 +124,7 @@ impl Bridge {
         tracing::info!(
             recovered = journal.counters.recovered_batches,
             torn_bytes = journal.counters.torn_bytes,
+            upgraded = journal.counters.upgraded_batches,
             bytes = journal.bytes(),
             "journal open"
         );

@@ -201,6 +201,7 @@ impl Context {
                 unacked_transitions: journal.unacked_transitions() + deferred_transitions,
                 recovered_batches: c.recovered_batches,
                 torn_bytes: c.torn_bytes,
+                upgraded_batches: c.upgraded_batches,
                 full_stops: st.safety.journal_full_stops,
             },
             bad_inputs: self.inputs.bad_inputs.load(Ordering::Acquire) + sent.bad_acks,

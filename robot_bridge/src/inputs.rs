@@ -174,13 +174,24 @@ pub(crate) async fn listen(
         subscribers.push(
             session
                 .declare_subscriber(keys.estop())
+                // Fail safe: only a well-formed release of the current schema releases;
+                // anything else on the e-stop key (another schema, unreadable) engages.
                 .callback(move |s| match from_json::<EStop>(&s.payload().to_bytes()) {
                     Ok(e) if e.schema_version == SCHEMA_VERSION => {
-                        tracing::warn!(engage = e.engage, reason = %e.reason, "remote e-stop");
+                        tracing::warn!(engage = e.engage, reason = ?e.reason, "remote e-stop");
                         inputs.set_estop(&inputs.estop_remote, e.engage);
                     }
-                    Ok(e) => inputs.bad_input(&format!("e-stop of schema {}", e.schema_version)),
-                    Err(e) => inputs.bad_input(&format!("e-stop: {e}")),
+                    Ok(e) => {
+                        inputs.bad_input(&format!(
+                            "e-stop of schema {} (engaging)",
+                            e.schema_version
+                        ));
+                        inputs.set_estop(&inputs.estop_remote, true);
+                    }
+                    Err(e) => {
+                        inputs.bad_input(&format!("e-stop: {e} (engaging)"));
+                        inputs.set_estop(&inputs.estop_remote, true);
+                    }
                 })
                 .await
                 .map_err(anyhow::Error::from_boxed)?,

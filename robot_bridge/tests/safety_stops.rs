@@ -171,3 +171,40 @@ async fn a_lost_pose_brings_a_safe_stop() {
     assert!(after < Duration::from_millis(100) + 2 * PERIOD, "{after:?}");
     bridge.shutdown().await.unwrap();
 }
+
+/// The e-stop key fails safe: an engage of another schema engages, a release of another
+/// schema does not release, and an unreadable message engages.
+#[tokio::test(flavor = "multi_thread")]
+async fn an_estop_of_another_schema_or_unreadable_engages_and_never_releases() {
+    let fleet = "estop-schema";
+    let (bridge, operator) = bridge_and_peer(fleet, config("estop-schema")).await;
+    let keys = FleetKeys::new(fleet).unwrap();
+    let publisher = operator.declare_publisher(keys.estop()).await.unwrap();
+    bridge.inputs().offer_policy(policy(fleet, 1));
+    let acting = || bridge.status().safety.state == SafetyState::Acting;
+    let stopped = || bridge.status().safety.state == SafetyState::EstopRemote;
+    let old = |engage: bool| format!(r#"{{"schema_version":1,"engage":{engage},"reason":"old"}}"#);
+    wait_for("acting", Duration::from_secs(5), acting).await;
+    publisher.put(old(true)).await.unwrap();
+    wait_for(
+        "an old-schema engage to stop",
+        Duration::from_secs(2),
+        stopped,
+    )
+    .await;
+    publisher.put(old(false)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(stopped(), "an old-schema release released the robot");
+    publisher.put(estop(false)).await.unwrap();
+    wait_for("the current release", Duration::from_secs(2), acting).await;
+    publisher.put(b"\x00garbage".to_vec()).await.unwrap();
+    wait_for(
+        "an unreadable e-stop to stop",
+        Duration::from_secs(2),
+        stopped,
+    )
+    .await;
+    let s = bridge.shutdown().await.unwrap();
+    assert!(s.stats.bad_inputs >= 3, "{}", s.stats.bad_inputs);
+    operator.close().await.unwrap();
+}

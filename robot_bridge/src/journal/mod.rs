@@ -10,6 +10,9 @@
 //! **Crash safety.** On open every segment is scanned; the first record whose header or
 //! payload is incomplete, whose CRC does not match, or whose payload does not decode ends
 //! the segment: the file is truncated there and the cut bytes are counted (`torn_bytes`).
+//! A record of an earlier wire schema (a journal kept across an upgrade) is not corrupt: it
+//! is upgraded in memory ([`keyexprs::upgrade_batch`]) and resent in the current schema,
+//! counted in `upgraded_batches`.
 //! A torn tail is thus skipped, never misread, and later appends start in a new segment.
 //!
 //! **Bound.** The segments' total size never exceeds `max_bytes`: an append that would
@@ -20,7 +23,7 @@
 //! **Exactly once.** Recovered batches are resent with their original `(run id, seq)`, so
 //! the learner's per-run de-duplication counts each once however often it is resent.
 
-use keyexprs::{decode, Ack, TransitionBatch};
+use keyexprs::{decode, upgrade_batch, Ack, TransitionBatch};
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::{self, File, OpenOptions};
 use std::io::{Read, Write};
@@ -80,6 +83,8 @@ pub struct JournalCounters {
     pub recovered_batches: u64,
     /// Bytes cut off torn or corrupt tails at open.
     pub torn_bytes: u64,
+    /// Recovered batches of an earlier wire schema, upgraded to the current one.
+    pub upgraded_batches: u64,
     /// Appends refused at the bound.
     pub refused_appends: u64,
     /// Batches acknowledged.
@@ -159,8 +164,8 @@ impl Journal {
         {
             good = SEGMENT_HEADER as usize;
             while let Some((len, rec)) = parse_record(&data[good..]) {
-                let batch = match decode::<TransitionBatch>(rec) {
-                    Ok(b) => b,
+                let payload = match upgrade_batch(rec) {
+                    Ok(p) => p,
                     Err(e) => {
                         tracing::error!(
                             "journal {}: a record with a good CRC does not decode: {e}",
@@ -169,6 +174,12 @@ impl Journal {
                         break;
                     }
                 };
+                if payload != rec {
+                    self.counters.upgraded_batches += 1;
+                }
+                let Ok(batch) = decode::<TransitionBatch>(&payload) else {
+                    break;
+                };
                 let key = (batch.run_id, batch.seq);
                 let transitions = batch.transitions.len() as u64;
                 if self
@@ -176,7 +187,7 @@ impl Journal {
                     .insert(
                         key,
                         Pending {
-                            payload: rec.to_vec(),
+                            payload: payload.clone(),
                             transitions,
                             segment: id,
                             sent_at: None,

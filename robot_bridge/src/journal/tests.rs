@@ -123,3 +123,48 @@ fn the_bound_refuses_and_counts_never_drops() {
     assert_eq!(j.lowest_pending(3), Some(seq / 2 + 1));
     fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A journal written before the schema-2 upgrade: its unacknowledged batches are resent in
+/// the current schema, with every transition, and nothing is cut.
+#[test]
+fn batches_of_the_previous_schema_are_upgraded_not_lost() {
+    let dir = tmp("upgrade");
+    let old = keyexprs::TransitionBatchV1 {
+        schema_version: 1,
+        fleet: "f".into(),
+        env_hash: 9,
+        source: Source::Real,
+        worker_id: "pi".into(),
+        run_id: 4,
+        seq: 0,
+        low_water: 0,
+        policy_version: 1,
+        transitions: [
+            3u32.to_le_bytes().as_slice(),
+            &[1, 0, 2, 0],
+            &0.5f32.to_le_bytes(),
+        ]
+        .concat(),
+    };
+    let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+    j.append(4, 0, 1, &postcard::to_allocvec(&old).unwrap())
+        .unwrap();
+    drop(j);
+    let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+    assert_eq!(j.counters.torn_bytes, 0);
+    assert_eq!(
+        (j.counters.recovered_batches, j.counters.upgraded_batches),
+        (1, 1)
+    );
+    let due = j.due(Instant::now(), Duration::from_secs(1000));
+    assert_eq!(due.len(), 1);
+    let b: TransitionBatch = keyexprs::decode(&due[0]).unwrap();
+    assert_eq!((b.run_id, b.seq, b.source), (4, 0, Source::Real));
+    assert_eq!(
+        b.transitions.iter().collect::<Vec<_>>(),
+        [Transition::discrete(3, 1, 2, 0.5)]
+    );
+    j.ack(&ack(4, 0)).unwrap();
+    assert_eq!(j.unacked_transitions(), 0);
+    fs::remove_dir_all(&dir).unwrap();
+}
