@@ -65,8 +65,7 @@ pub fn encode<T: WireMessage>(msg: &T) -> Result<Vec<u8>, CodecError> {
 /// Decodes a postcard message, borrowing from `bytes` where the type allows. Checks the
 /// schema version first and refuses trailing bytes.
 pub fn decode<'a, T: WireMessage + Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, CodecError> {
-    let (version, _) = postcard::take_from_bytes::<u16>(bytes)
-        .map_err(|e| CodecError::Malformed(format!("no schema version: {e}")))?;
+    let version = schema_version(bytes)?;
     if version != SCHEMA_VERSION {
         return Err(CodecError::WrongSchema {
             got: version,
@@ -82,6 +81,13 @@ pub fn decode<'a, T: WireMessage + Deserialize<'a>>(bytes: &'a [u8]) -> Result<T
         )));
     }
     Ok(msg)
+}
+
+/// The schema version a postcard message starts with (its first field).
+pub(crate) fn schema_version(bytes: &[u8]) -> Result<u16, CodecError> {
+    postcard::take_from_bytes::<u16>(bytes)
+        .map(|(version, _)| version)
+        .map_err(|e| CodecError::Malformed(format!("no schema version: {e}")))
 }
 
 /// The JSON view of any message (the policy, the stats).

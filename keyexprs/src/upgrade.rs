@@ -7,7 +7,7 @@
 //! every header field (fleet, env hash, source, worker, run id, sequence numbers, policy
 //! version) and every transition, with `displacement: None`.
 
-use crate::codec::{decode, encode, CodecError, SCHEMA_VERSION};
+use crate::codec::{encode, schema_version, CodecError, SCHEMA_VERSION};
 use crate::keys::Source;
 use crate::{PackedTransitions, TransitionBatch};
 use agents::model::Transition;
@@ -45,24 +45,28 @@ pub struct TransitionBatchV1<'a> {
     pub transitions: Vec<u8>,
 }
 
-/// `bytes` as a batch of the current schema: unchanged if it already is one (and decodes),
-/// converted if it is of schema 1, and an error otherwise (another version, or not a batch).
-pub fn upgrade_batch(bytes: &[u8]) -> Result<Vec<u8>, CodecError> {
-    let old = match decode::<TransitionBatch>(bytes) {
-        Ok(_) => return Ok(bytes.to_vec()),
-        Err(CodecError::WrongSchema { got: 1, .. }) => {
-            let (old, rest) = postcard::take_from_bytes::<TransitionBatchV1>(bytes)
-                .map_err(|e| CodecError::Malformed(format!("schema-1 batch: {e}")))?;
-            if !rest.is_empty() {
-                return Err(CodecError::Malformed(format!(
-                    "schema-1 batch: {} trailing bytes",
-                    rest.len()
-                )));
-            }
-            old
+/// `bytes` as a batch of the current schema: borrowed unchanged if it is of the current
+/// schema (not decoded here: the caller decodes it), converted if it is of schema 1, and an
+/// error otherwise (another version, or a schema-1 payload that is not a batch).
+pub fn upgrade_batch(bytes: &[u8]) -> Result<Cow<'_, [u8]>, CodecError> {
+    match schema_version(bytes)? {
+        SCHEMA_VERSION => return Ok(Cow::Borrowed(bytes)),
+        1 => {}
+        got => {
+            return Err(CodecError::WrongSchema {
+                got,
+                expected: SCHEMA_VERSION,
+            })
         }
-        Err(e) => return Err(e),
-    };
+    }
+    let (old, rest) = postcard::take_from_bytes::<TransitionBatchV1>(bytes)
+        .map_err(|e| CodecError::Malformed(format!("schema-1 batch: {e}")))?;
+    if !rest.is_empty() {
+        return Err(CodecError::Malformed(format!(
+            "schema-1 batch: {} trailing bytes",
+            rest.len()
+        )));
+    }
     if !old.transitions.len().is_multiple_of(TRANSITION_BYTES_V1) {
         return Err(CodecError::Malformed(format!(
             "schema-1 batch: {} bytes of records, not a multiple of {TRANSITION_BYTES_V1}",
@@ -90,11 +94,13 @@ pub fn upgrade_batch(bytes: &[u8]) -> Result<Vec<u8>, CodecError> {
         policy_version: old.policy_version,
         transitions: packed,
     })
+    .map(Cow::Owned)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::decode;
 
     fn old_batch(records: Vec<u8>) -> TransitionBatchV1<'static> {
         TransitionBatchV1 {
@@ -137,7 +143,7 @@ mod tests {
         let numbers = (b.run_id, b.seq, b.low_water, b.policy_version);
         assert_eq!(numbers, (7, 3, 2, 5));
         // A current batch passes unchanged.
-        assert_eq!(upgrade_batch(&up).unwrap(), up);
+        assert_eq!(upgrade_batch(&up).unwrap(), Cow::Borrowed(&up[..]));
     }
 
     #[test]

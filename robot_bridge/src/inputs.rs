@@ -181,15 +181,12 @@ pub(crate) async fn listen(
                         tracing::warn!(engage = e.engage, reason = ?e.reason, "remote e-stop");
                         inputs.set_estop(&inputs.estop_remote, e.engage);
                     }
-                    Ok(e) => {
-                        inputs.bad_input(&format!(
-                            "e-stop of schema {} (engaging)",
-                            e.schema_version
-                        ));
-                        inputs.set_estop(&inputs.estop_remote, true);
-                    }
-                    Err(e) => {
-                        inputs.bad_input(&format!("e-stop: {e} (engaging)"));
+                    other => {
+                        let why = match other {
+                            Ok(e) => format!("e-stop of schema {}", e.schema_version),
+                            Err(e) => format!("e-stop: {e}"),
+                        };
+                        inputs.bad_input(&format!("{why} (engaging)"));
                         inputs.set_estop(&inputs.estop_remote, true);
                     }
                 })

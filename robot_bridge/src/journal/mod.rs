@@ -24,6 +24,7 @@
 //! the learner's per-run de-duplication counts each once however often it is resent.
 
 use keyexprs::{decode, upgrade_batch, Ack, TransitionBatch};
+use std::borrow::Cow;
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::{self, File, OpenOptions};
 use std::io::{Read, Write};
@@ -164,8 +165,14 @@ impl Journal {
         {
             good = SEGMENT_HEADER as usize;
             while let Some((len, rec)) = parse_record(&data[good..]) {
-                let payload = match upgrade_batch(rec) {
-                    Ok(p) => p,
+                // The batch's identity, read from its current-schema form.
+                let read = upgrade_batch(rec).and_then(|payload| {
+                    let b = decode::<TransitionBatch>(&payload)?;
+                    let found = ((b.run_id, b.seq), b.transitions.len() as u64);
+                    Ok((payload, found))
+                });
+                let (payload, (key, transitions)) = match read {
+                    Ok(r) => r,
                     Err(e) => {
                         tracing::error!(
                             "journal {}: a record with a good CRC does not decode: {e}",
@@ -174,20 +181,15 @@ impl Journal {
                         break;
                     }
                 };
-                if payload != rec {
+                if matches!(payload, Cow::Owned(_)) {
                     self.counters.upgraded_batches += 1;
                 }
-                let Ok(batch) = decode::<TransitionBatch>(&payload) else {
-                    break;
-                };
-                let key = (batch.run_id, batch.seq);
-                let transitions = batch.transitions.len() as u64;
                 if self
                     .pending
                     .insert(
                         key,
                         Pending {
-                            payload: payload.clone(),
+                            payload: payload.to_vec(),
                             transitions,
                             segment: id,
                             sent_at: None,
