@@ -13,6 +13,7 @@ use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::adjusted_rand_index;
 use agents::learners::ExplorationMode;
 use agents::learners::Learner;
+use agents::learners::OutcomeLikelihood;
 use agents::learners::{AnyLearner, Clusters, LearnerKind, LearnerParams};
 use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
 use agents::model::{CountTable, RamSpec, Transition};
@@ -224,6 +225,7 @@ fn clusters_parse_and_pick_the_learner() {
         n_types: 3,
         seed: 0,
         exploration: ExplorationMode::default(),
+        likelihood: OutcomeLikelihood::Categorical,
         vi: ValueIteration::default(),
     };
     let (kind, p) = Clusters::Fixed(7).sc_rmax(params);

@@ -10,6 +10,7 @@ use agents::envs::{GridConfig, GridWorld};
 use agents::experiment::adjusted_rand_index;
 use agents::learners::ExplorationMode;
 use agents::learners::Learner;
+use agents::learners::OutcomeLikelihood;
 use agents::learners::Rmax;
 use agents::learners::{AnyLearner, LearnerKind, LearnerParams};
 use agents::learners::{ScRmax, ScRmaxConfig};
@@ -152,6 +153,7 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
         n_types: 3,
         seed: 0,
         exploration: ExplorationMode::default(),
+        likelihood: OutcomeLikelihood::Categorical,
         vi: ValueIteration::default(),
     };
     for kind in LearnerKind::ALL {

@@ -11,8 +11,9 @@ use std::io::Write;
 use std::path::Path;
 
 /// Bumped whenever the layout below changes (2: the SC-Rmax learners carry their
-/// exploration, type evidence, bonus table and held identifications).
-pub const CHECKPOINT_FORMAT: u32 = 2;
+/// exploration, type evidence, bonus table and held identifications; 3: count tables carry
+/// displacement moments, SC-Rmax its sites, frames and relocation laws).
+pub const CHECKPOINT_FORMAT: u32 = 3;
 
 /// What a restarted learner resumes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

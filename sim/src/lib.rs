@@ -9,6 +9,8 @@
 //! - [`sensors`]: noisy per-link curvature sensors.
 //! - [`separability`]: how many samples per state tell two terrains apart (the
 //!   `separability` benchmark).
+//! - [`type_map`] (feature `cli`): SC-Rmax learning the terrain map on the physics MDP (the
+//!   `snake-types` benchmark).
 //! - [`mdp`]: the snake MDP stepped by physics ([`mdp::SnakeMdp`]; [`mdp::MultiSnakeMdp`] for
 //!   many snakes in one world). Its geometry, task and gait are `agents::envs::snake`'s.
 //! - [`worker`] (feature `worker`): the `sim-worker` process.
@@ -22,6 +24,8 @@ pub mod sensors;
 pub mod separability;
 pub mod snake;
 pub mod terrain;
+#[cfg(feature = "cli")]
+pub mod type_map;
 #[cfg(feature = "worker")]
 pub mod worker;
 pub mod world;

@@ -8,6 +8,7 @@ use agents::envs::GridConfig;
 use agents::experiment::{bootstrap_ci, mean, median, resampled_mean, BOOTSTRAP_RESAMPLES};
 use agents::experiment::{draw_legend, labelled_line, run_grid, RunConfig, RunTrace};
 use agents::learners::l1_known_threshold;
+use agents::learners::OutcomeLikelihood;
 use agents::learners::{Clusters, ExplorationMode, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use clap::parser::ValueSource;
@@ -105,6 +106,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         n_types: args.types,
         seed: 0,
         exploration: args.exploration,
+        likelihood: OutcomeLikelihood::Categorical,
         vi: VI,
     };
     let (sc_kind, sc_params) = args

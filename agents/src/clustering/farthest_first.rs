@@ -3,6 +3,7 @@
 //! seeds its split proposals with it ([`crate::clustering::CrpClustering`]).
 
 use crate::model::CountTable;
+use rand::Rng;
 
 /// The law of `(s, a)` smoothed by a pseudo-count `alpha` per outcome: `(n_sao + alpha) / (n_sa + H alpha)`.
 pub fn smoothed_law(counts: &CountTable, s: usize, a: usize, alpha: f64) -> Vec<f64> {
@@ -51,20 +52,32 @@ pub fn farthest_first(
     k: usize,
     alpha: f64,
 ) -> Option<Vec<usize>> {
+    farthest_first_by(
+        candidates,
+        k,
+        |s| state_total(counts, s),
+        |s, t| law_distance(counts, s, t, alpha),
+    )
+}
+
+/// [`farthest_first`] over any items, with `size` the amount of data of an item and
+/// `distance` the dissimilarity of two.
+pub fn farthest_first_by(
+    candidates: &[usize],
+    k: usize,
+    size: impl Fn(usize) -> f64,
+    distance: impl Fn(usize, usize) -> f64,
+) -> Option<Vec<usize>> {
     if candidates.len() < k || candidates.is_empty() {
         return None;
     }
-    let data = |s: usize| state_total(counts, s);
     let first =
         candidates
             .iter()
             .copied()
-            .fold(candidates[0], |b, s| if data(s) > data(b) { s } else { b });
+            .fold(candidates[0], |b, s| if size(s) > size(b) { s } else { b });
     let mut centres = vec![first];
-    let mut nearest: Vec<f64> = candidates
-        .iter()
-        .map(|&s| law_distance(counts, s, first, alpha))
-        .collect();
+    let mut nearest: Vec<f64> = candidates.iter().map(|&s| distance(s, first)).collect();
     while centres.len() < k {
         let (i, _) = nearest
             .iter()
@@ -76,7 +89,46 @@ pub fn farthest_first(
         let c = candidates[i];
         centres.push(c);
         for (d, &s) in nearest.iter_mut().zip(candidates) {
-            *d = d.min(law_distance(counts, s, c, alpha));
+            *d = d.min(distance(s, c));
+        }
+    }
+    Some(centres)
+}
+
+/// `k` centres among `candidates` drawn the k-means++ way: the first uniformly, each next
+/// one with probability proportional to its `distance` to the nearest centre chosen so far
+/// (an outlier is likely but not certain to be picked, unlike [`farthest_first_by`]). `None`
+/// with fewer than `k` candidates.
+pub fn seeded_centres_by(
+    candidates: &[usize],
+    k: usize,
+    distance: impl Fn(usize, usize) -> f64,
+    rng: &mut impl Rng,
+) -> Option<Vec<usize>> {
+    if candidates.len() < k || candidates.is_empty() {
+        return None;
+    }
+    let first = candidates[rng.random_range(0..candidates.len())];
+    let mut centres = vec![first];
+    let mut nearest: Vec<f64> = candidates.iter().map(|&s| distance(s, first)).collect();
+    while centres.len() < k {
+        let total: f64 = nearest.iter().sum();
+        let i = if total > 0.0 {
+            let mut u = rng.random::<f64>() * total;
+            nearest
+                .iter()
+                .position(|&d| {
+                    u -= d;
+                    u < 0.0
+                })
+                .unwrap_or(nearest.len() - 1)
+        } else {
+            rng.random_range(0..candidates.len())
+        };
+        let c = candidates[i];
+        centres.push(c);
+        for (d, &s) in nearest.iter_mut().zip(candidates) {
+            *d = d.min(distance(s, c));
         }
     }
     Some(centres)

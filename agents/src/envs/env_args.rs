@@ -11,6 +11,7 @@
 use super::grid::{GridConfig, GridWorld};
 use super::snake::SnakeTaskConfig;
 use super::Environment;
+use crate::learners::OutcomeLikelihood;
 use crate::model::{EnvSpec, RamError};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
@@ -30,6 +31,15 @@ impl EnvKind {
         match self {
             EnvKind::Grid => "grid",
             EnvKind::Snake => "snake",
+        }
+    }
+
+    /// What tells the types apart here: outcome counts on the grid, the continuous
+    /// relocations its transitions carry on the snake.
+    pub fn outcome_likelihood(self) -> OutcomeLikelihood {
+        match self {
+            EnvKind::Grid => OutcomeLikelihood::Categorical,
+            EnvKind::Snake => OutcomeLikelihood::snake(),
         }
     }
 }

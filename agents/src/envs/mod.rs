@@ -14,5 +14,5 @@ mod synthetic;
 pub use env_args::{EnvArgs, EnvKind};
 pub use environment::{Environment, Step};
 pub use grid::{GridConfig, GridTerrain, GridWorld, MOVES, STAY, TERRAINS};
-pub use sampling::categorical;
+pub use sampling::{categorical, standard_normal};
 pub use synthetic::{heading_grid, PlantedModel};

@@ -4,7 +4,7 @@
 //! [`heading_grid`] is the 2048-state space of the benchmarks: 16 x 16 cells x 8 heading
 //! sectors, 9 actions, 27 outcomes `(forward, lateral, turn)` each in `{-1, 0, +1}`, body frame.
 
-use crate::envs::categorical;
+use crate::envs::{categorical, standard_normal};
 use crate::model::CountTable;
 use crate::model::RamError;
 use crate::model::Transition;
@@ -33,7 +33,7 @@ impl PlantedModel {
         let mut theta = Vec::with_capacity(n_types * spec.n_actions * spec.n_outcomes);
         for _ in 0..n_types * spec.n_actions {
             let row: Vec<f64> = (0..spec.n_outcomes)
-                .map(|_| (3.0 * gaussian(&mut rng)).exp())
+                .map(|_| (3.0 * standard_normal(&mut rng)).exp())
                 .collect();
             let z: f64 = row.iter().sum();
             theta.extend(row.into_iter().map(|x| x / z));
@@ -75,12 +75,6 @@ impl PlantedModel {
         }
         Ok(counts)
     }
-}
-
-fn gaussian(rng: &mut impl Rng) -> f64 {
-    // Box-Muller.
-    let (u, v): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
-    (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
 }
 
 /// The 2048-state heading grid: `width x height` cells x `headings` sectors, 9 actions,

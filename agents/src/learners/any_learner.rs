@@ -8,7 +8,7 @@
 use crate::learners::RamRmax;
 use crate::learners::Rmax;
 use crate::learners::{Exploration, ExplorationMode, Learner, UpdateStats};
-use crate::learners::{ScRmax, ScRmaxConfig};
+use crate::learners::{OutcomeLikelihood, ScRmax, ScRmaxConfig};
 use crate::learners::{ScRmaxAuto, ScRmaxAutoConfig};
 use crate::model::CountTable;
 use crate::model::EnvSpec;
@@ -74,6 +74,8 @@ pub struct LearnerParams {
     /// How the SC-Rmax learners explore (Rmax and the oracle are the standard algorithms and
     /// ignore it).
     pub exploration: ExplorationMode,
+    /// Which data tell SC-Rmax's types apart (told `K`; the CRP of `auto` scores counts).
+    pub likelihood: OutcomeLikelihood,
     /// Planning stopping rule.
     pub vi: ValueIteration,
 }
@@ -164,7 +166,8 @@ impl AnyLearner {
                         ExplorationMode::ModelBonus => defaults.restart_min_samples,
                     },
                     ..defaults
-                };
+                }
+                .with_likelihood(p.likelihood);
                 AnyLearner::ScRmax(Box::new(ScRmax::new(env, cfg)?))
             }
             LearnerKind::Oracle => {

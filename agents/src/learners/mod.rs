@@ -26,5 +26,5 @@ pub use learner::{Learner, UpdateStats};
 pub use planning_tables::PlanningTables;
 pub use ram_rmax::RamRmax;
 pub use rmax::Rmax;
-pub use sc_rmax::{argmax, ScRmax, ScRmaxConfig};
+pub use sc_rmax::{argmax, OutcomeLikelihood, ScRmax, ScRmaxConfig};
 pub use sc_rmax_auto::{ScRmaxAuto, ScRmaxAutoConfig};

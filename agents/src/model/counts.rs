@@ -1,19 +1,24 @@
-//! Sufficient statistics of every learner: the count table `n[s][a][o]`.
+//! Sufficient statistics of every learner: the count table `n[s][a][o]`, and beside it the
+//! [`MomentTable`] of the continuous displacements of every `(s, a)` where transitions carry
+//! one (the snake; the grid's stays empty).
 //!
 //! Counts are `f64` so that tables from several sources merge under per-source weights:
 //! `n = sum_src w_src * n_src` (sim and real data are kept apart and merged this way).
 
+use crate::model::MomentTable;
 use crate::model::RamError;
 use crate::model::RamSpec;
 use crate::model::Transition;
 use serde::{Deserialize, Serialize};
 
-/// A dense `S x A x H` table of (possibly weighted) outcome counts.
+/// A dense `S x A x H` table of (possibly weighted) outcome counts, with the displacement
+/// moments of the same transitions under the same weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CountTable {
     spec: RamSpec,
     n: Vec<f64>,
     total: f64,
+    moments: MomentTable,
 }
 
 impl CountTable {
@@ -23,11 +28,13 @@ impl CountTable {
             spec,
             n: vec![0.0; spec.n_states * spec.n_actions * spec.n_outcomes],
             total: 0.0,
+            moments: MomentTable::new(spec),
         }
     }
 
-    /// Rebuilds a table from its flat `S x A x H` vector, checking its length and values.
-    pub fn from_vec(spec: RamSpec, n: Vec<f64>) -> Result<Self, RamError> {
+    /// Rebuilds a table from its flat `S x A x H` vector and its moments, checking the
+    /// vector's length and values.
+    pub fn from_parts(spec: RamSpec, n: Vec<f64>, moments: MomentTable) -> Result<Self, RamError> {
         let want = spec.n_states * spec.n_actions * spec.n_outcomes;
         if n.len() != want {
             return Err(RamError::ShapeMismatch {
@@ -45,7 +52,22 @@ impl CountTable {
             return Err(RamError::NegativeWeight(v));
         }
         let total = n.iter().sum();
-        Ok(CountTable { spec, n, total })
+        Ok(CountTable {
+            spec,
+            n,
+            total,
+            moments,
+        })
+    }
+
+    /// A table from counts alone (no displacements).
+    pub fn from_vec(spec: RamSpec, n: Vec<f64>) -> Result<Self, RamError> {
+        Self::from_parts(spec, n, MomentTable::new(spec))
+    }
+
+    /// The displacement moments of every `(s, a)` (wall contacts left out).
+    pub fn moments(&self) -> &MomentTable {
+        &self.moments
     }
 
     /// The sizes.
@@ -90,6 +112,10 @@ impl CountTable {
             .sao(t.state as usize, t.action as usize, t.outcome as usize);
         self.n[i] += weight;
         self.total += weight;
+        if let Some(d) = &t.displacement {
+            self.moments
+                .observe(t.state as usize, t.action as usize, d, weight);
+        }
         Ok(())
     }
 
@@ -101,6 +127,7 @@ impl CountTable {
             *a += weight * b;
         }
         self.total += weight * other.total;
+        self.moments.add_weighted(&other.moments, weight);
         Ok(())
     }
 

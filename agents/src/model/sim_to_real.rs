@@ -16,7 +16,8 @@
 //! carry as much weight as all of them. A pair the robot has not tried keeps all its sim
 //! evidence: there is nothing to correct it with, and capping it would only throw away
 //! precision the simulation paid for. With `c = infinity` this is plain pooling
-//! `n_sim + w n_real`.
+//! `n_sim + w n_real`. The displacement moments of `(s, a)` take the same scale and weight, so
+//! a type's continuous law is corrected by real data exactly as its outcome law is.
 
 use crate::model::{CountTable, RamError};
 
@@ -46,6 +47,7 @@ impl SimToReal {
         sim.spec().check_same(real.spec())?;
         let h = sim.spec().n_outcomes;
         let mut n = Vec::with_capacity(sim.as_slice().len());
+        let mut scales = Vec::with_capacity(sim.as_slice().len() / h);
         for (srow, rrow) in sim.as_slice().chunks(h).zip(real.as_slice().chunks(h)) {
             let n_sim: f64 = srow.iter().sum();
             let has_real = rrow.iter().any(|&r| r > 0.0);
@@ -54,13 +56,17 @@ impl SimToReal {
             } else {
                 1.0
             };
+            scales.push(scale);
             n.extend(
                 srow.iter()
                     .zip(rrow)
                     .map(|(s, r)| scale * s + self.real_weight * r),
             );
         }
-        CountTable::from_vec(*sim.spec(), n)
+        let moments = sim
+            .moments()
+            .merge_scaled(&scales, real.moments(), self.real_weight)?;
+        CountTable::from_parts(*sim.spec(), n, moments)
     }
 }
 
@@ -81,7 +87,10 @@ mod tests {
             action: 0,
             outcome: o,
             reward: 0.0,
-            displacement: None,
+            displacement: Some(crate::model::Displacement {
+                forward_m: if o == 0 { 0.1 } else { 0.3 },
+                ..Default::default()
+            }),
         };
         let mut sim = CountTable::new(spec);
         for _ in 0..1000 {
@@ -97,6 +106,10 @@ mod tests {
         };
         let n = rule.merge(&sim, &real).unwrap();
         assert_eq!(n.row(0, 0), &[10.0, 30.0]);
+        // The moments take the same scale: 10 sim samples at 0.1 m, 30 real at 0.3 m.
+        let m = n.moments().get(0, 0);
+        assert!((m.weight - 40.0).abs() < 1e-9);
+        assert!((m.mean().unwrap()[0] - 0.25).abs() < 1e-6);
         // Pooled, the 1000 sim samples would still say outcome 0 with 97 %.
         let pooled = CountTable::merge_weighted(spec, &[(&sim, 1.0), (&real, 1.0)]).unwrap();
         assert!(pooled.get(0, 0, 0) / pooled.visits(0, 0) > 0.97);

@@ -4,7 +4,7 @@
 
 use crate::hash::Fnv1a;
 use crate::model::RamError;
-use crate::model::{Ram, RamSpec, StateId};
+use crate::model::{Ram, RamSpec, Sites, StateId};
 use serde::{Deserialize, Serialize};
 
 /// Rewards `r(s, a, s') = step + on_enter[s']`, terminal states (the episode ends on entry,
@@ -76,6 +76,8 @@ pub struct EnvSpec {
     pub ram: Ram,
     /// The rewards and start state.
     pub task: Task,
+    /// Which states share a latent type ([`Sites::per_state`] unless the environment says).
+    pub sites: Sites,
 }
 
 impl EnvSpec {
@@ -84,12 +86,25 @@ impl EnvSpec {
         task.validate(ram.spec())?;
         Ok(EnvSpec {
             name: name.into(),
+            sites: Sites::per_state(ram.spec().n_states),
             ram,
             task,
         })
     }
 
-    /// A stable 64-bit hash of the name, the tables and the task.
+    /// The same spec with states grouped into `sites` (one per state).
+    pub fn with_sites(mut self, sites: Sites) -> Result<Self, RamError> {
+        if sites.n_states() != self.ram.spec().n_states {
+            return Err(RamError::ShapeMismatch {
+                expected: format!("{} states", self.ram.spec().n_states),
+                got: format!("sites for {} states", sites.n_states()),
+            });
+        }
+        self.sites = sites;
+        Ok(self)
+    }
+
+    /// A stable 64-bit hash of the name, the tables, the task and the sites (when they group states).
     pub fn fingerprint(&self) -> u64 {
         let mut h = Fnv1a::default();
         h.write(self.name.as_bytes());
@@ -106,6 +121,12 @@ impl EnvSpec {
             h.write(&[t as u8]);
         }
         h.write(&self.task.start.to_le_bytes());
+        if !self.sites.is_per_state() {
+            for s in 0..self.sites.n_states() {
+                h.write(&(self.sites.site(s) as u32).to_le_bytes());
+                h.write(&[self.sites.frame(s) as u8]);
+            }
+        }
         h.finish()
     }
 }

@@ -3,6 +3,7 @@
 use agents::envs::GridConfig;
 use agents::experiment::{run_grid, RunConfig, RunTrace};
 use agents::learners::ExplorationMode;
+use agents::learners::OutcomeLikelihood;
 use agents::learners::{LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 
@@ -24,6 +25,7 @@ pub fn short_run(
             n_types: 3,
             seed,
             exploration,
+            likelihood: OutcomeLikelihood::Categorical,
             vi: ValueIteration {
                 tolerance: 1e-4,
                 max_sweeps: 10_000,

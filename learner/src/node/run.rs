@@ -68,6 +68,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         n_types: 1,
         seed: args.agent_seed,
         exploration: args.exploration,
+        likelihood: args.env.env.outcome_likelihood(),
         vi: ValueIteration {
             tolerance: args.vi_tolerance,
             ..ValueIteration::default()

@@ -18,6 +18,7 @@
 use super::{measure, run_config, run_jobs, Args, Job, VI};
 use agents::envs::GridConfig;
 use agents::experiment::{draw_legend, labelled_line, RunTrace};
+use agents::learners::OutcomeLikelihood;
 use agents::learners::{Clusters, LearnerKind, LearnerParams};
 use plotters::prelude::*;
 use serde_json::{json, Value};
@@ -89,6 +90,7 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
                     n_types: true_k,
                     seed,
                     exploration: args.exploration,
+                    likelihood: OutcomeLikelihood::Categorical,
                     vi: VI,
                 };
                 let clusters = arm.learner(true_k).ok();

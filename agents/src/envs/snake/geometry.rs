@@ -11,7 +11,7 @@
 //! in the direction the body actually turned).
 
 use super::relocation::{Relocation, N_OUTCOMES};
-use crate::model::{Displacement, OutcomeId, Ram, RamSpec, StateId};
+use crate::model::{Displacement, OutcomeId, Ram, RamSpec, Sites, StateId};
 use std::f64::consts::FRAC_PI_2;
 
 /// Number of heading sectors.
@@ -154,6 +154,17 @@ impl SnakeGrid {
             turn,
         };
         (r.index(), sx != dx || sy != dy || dh == 2)
+    }
+
+    /// Each cell one site (its terrain is one latent type), the heading sector its frame.
+    pub fn sites(&self) -> Sites {
+        let (site, frame) = (0..self.n_states() as StateId)
+            .map(|s| {
+                let c = self.decode(s);
+                ((c.y * self.nx + c.x) as u32, c.heading as u8)
+            })
+            .unzip();
+        Sites::new(site, frame).expect("every cell has its four headings")
     }
 
     /// The relocation action model: `eta` for every state and outcome.

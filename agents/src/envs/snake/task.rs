@@ -225,7 +225,8 @@ impl SnakeTaskConfig {
     }
 
     /// The environment spec of the snake MDP: the name `snake-NXxNY`, `eta` over the grid and
-    /// the task (goal cells terminal, hazards and goals rewarded on entry, a step cost). The
+    /// the task (goal cells terminal, hazards and goals rewarded on entry, a step cost), and
+    /// the cells as sites with the heading as frame ([`SnakeGrid::sites`]). The
     /// terrain layout stays hidden: every layout of one grid shares one environment-spec hash.
     pub fn spec(&self) -> EnvSpec {
         let grid = self.grid;
@@ -257,6 +258,7 @@ impl SnakeTaskConfig {
         };
         let name = format!("snake-{}x{}", grid.nx, grid.ny);
         EnvSpec::new(name, grid.ram(m.primitives.len()), task)
+            .and_then(|spec| spec.with_sites(grid.sites()))
             .expect("a validated config gives a valid task")
     }
 }

@@ -2,13 +2,30 @@
 //! (the paper, Section III; Gasoto & Fu).
 //!
 //! ## Model
-//! Every state `s` has a latent type `k` with prior `pi_k`; all samples of `s` share it. Type
-//! `k`'s outcome model is a categorical `theta_ka = T_k(a)` over the `H` outcomes. The paper
-//! writes it as a Gaussian `N(o | mu_ka, Sigma_ka)` with diagonal covariance; over a discrete
-//! outcome index a Gaussian density means nothing, and the categorical is the exact analogue
-//! (its mean is the one-hot expectation `mu_ka = theta_ka`, its covariance
-//! `diag(theta) - theta theta^T` has the same diagonal the paper keeps). So Eq. 2 reads
-//! `P(o | s, a) = sum_k lambda_sk theta_kao`.
+//! Every site `g` ([`crate::model::Sites`]: a state on the grid, a cell on the snake) has a
+//! latent type `k` with prior `pi_k`; all samples of its states share it. A state `s` of the
+//! site sees the type's laws in its frame `f = f(s)` (the heading on the snake; the grid has
+//! one frame). Planning uses the type's categorical `theta_kfa = T_k(a, f)` over the `H`
+//! outcomes, so Eq. 2 reads `P(o | s, a) = sum_k lambda_{g(s) k} theta_{k f(s) a o}`.
+//!
+//! ## Two outcome likelihoods ([`OutcomeLikelihood`])
+//! Which data tell the types apart:
+//! - `categorical` (the grid): the outcome counts `n_sao` under `theta`. The paper writes the law
+//!   as a Gaussian `N(o | mu_ka, Sigma_ka)`; over a discrete outcome index a density means
+//!   nothing, and the categorical is the exact analogue (mean `theta_ka`, covariance
+//!   `diag(theta) - theta theta^T` with the diagonal the paper keeps).
+//! - `gaussian` (the snake): the continuous relocations `x = (forward, lateral, turn)` each
+//!   transition carries, under a full-covariance Gaussian `N(x | mu_kfa, Sigma_kfa)` per type,
+//!   frame and action (paper, Eq. 2–4; full, because the separability measurement found it
+//!   separates carpet from slope 4.3 times faster than diagonal). Wall-contact transitions
+//!   are in the counts but not in the moments ([`crate::model::MomentTable`]): they shape the
+//!   planning law, never the type.
+//!
+//! Either way `theta` comes from the members' pooled categorical counts (the M-step below).
+//! Planning on pooled counts rather than on the cell geometry applied to the continuous law:
+//! which cell a relocation ends in depends on the sub-cell position, which the state hides,
+//! and on walls; the pooled counts carry both as they were met, the geometry would need a
+//! model of the sub-cell position it does not have.
 //!
 //! ## EM on the sufficient statistics `n_sao` (cost `O(S A H K)` a sweep, whatever the data size)
 //! - E-step (Eq. 3, per state, in log space):
@@ -16,21 +33,21 @@
 //! - M-step with a Dirichlet pseudo-count `alpha0`:
 //!   `theta_hat_kao = (alpha0 + sum_s lambda_sk n_sao) / (H alpha0 + sum_s lambda_sk n_sa)`,
 //!   `pi_hat_k = (1 + sum_{s visited} lambda_sk) / (K + #visited)`.
-//! - Online the M-step is damped: `Theta <- (1 - eta) Theta + eta Theta_hat` (the paper's
-//!   "linear combination of new and old parameters"), so one surprising sample cannot flip a type.
 //!
 //! ## Known-ness and planning
+//! Known-ness is judged per site (the state's `s` below reads "its site"), per pair per state.
 //! - Membership confidence `conf_s = 1 - H(l_s) / ln K`, where `l_s` is the likelihood-only
 //!   posterior (uniform prior). Using the likelihood rather than `lambda_s` means an unvisited
 //!   state is never called known because the prior `pi` happens to be peaked.
 //! - Novelty (Eq. N): the posterior, at even odds, of a fresh type against the `K` types,
 //!   `nov_s = DM(n_s) / (DM(n_s) + (1/K) sum_k prod_{a,o} theta_kao^{n_sao})`, where
 //!   `DM(n_s) = prod_a DM(n_sa. | alpha0)` is the Dirichlet-multinomial marginal
-//!   ([`crate::clustering::ln_marginal`]).
+//!   ([`crate::clustering::ln_marginal`]); gaussian: the Normal-Inverse-Wishart marginal of
+//!   each state-action's moments (Eq. NIW; exact while a site has one state per frame).
 //! - Predictive spread `spread_s = max_a sum_k lambda_sk |theta_ka - P(. | s, a)|_1`.
-//! - Effective counts `N_ka = sum_s lambda_sk n_sa`; the type-action model is known when
-//!   `N_ka >= m` (the same `m` as Rmax, from the L1/Chernoff bound of [`crate::learners::l1_known_threshold`]).
-//! - `c_sa = [s identified] [N_{k*(s) a} >= m]` with `k*(s) = argmax_k lambda_sk`; what
+//! - Effective counts `N_kfa = sum_{s: f(s) = f} lambda_{g(s) k} n_sa`; the type-action model is known when
+//!   `N_kfa >= m` (the same `m` as Rmax, from the L1/Chernoff bound of [`crate::learners::l1_known_threshold`]).
+//! - `c_sa = [s identified] [N_{k*(s) f(s) a} >= m]` with `k*(s) = argmax_k lambda_sk`; what
 //!   "identified" means and how unknown pairs are valued is [`crate::learners::Exploration`]:
 //!   the paper's fictitious `R_max` state, or (the default) every pair on the model with a
 //!   bonus ([`crate::planning::Optimism`]).
@@ -43,11 +60,13 @@
 //! a state is known once its type is identified with confidence `tau` and that type's action
 //! model is known. With `tau = 0.9` and `K = 3` the MAP type has posterior above ~0.98.
 
-use crate::clustering::ln_marginal;
+use crate::clustering::{GaussianLaw, NormalWishart};
 use crate::learners::{Exploration, Learner, PlanningTables, TypeEvidence, UpdateStats};
 use crate::model::CountTable;
 use crate::model::EnvSpec;
 use crate::model::RamError;
+use crate::model::Sites;
+use crate::model::StateId;
 use crate::model::Transition;
 use crate::planning::Planner;
 use crate::planning::ValueIteration;
@@ -55,7 +74,35 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+mod em;
 mod restart;
+
+/// Which data tell SC-Rmax's types apart (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutcomeLikelihood {
+    /// The outcome counts under each type's categorical law (the grid).
+    Categorical,
+    /// The continuous relocations under a full-covariance Gaussian per type, frame and
+    /// action, with this conjugate prior (the snake).
+    Gaussian(NormalWishart),
+}
+
+impl OutcomeLikelihood {
+    /// The Gaussian likelihood with the snake's prior: `mu_0 = 0`, `kappa_0 = 0.01` (the
+    /// mean is the data's), `nu_0 = 5` pseudo-samples of spread 2 cm, 2 cm and 0.05 rad, about
+    /// the within-terrain spread of one primitive's relocation the separability measurement
+    /// found (its noise floor), so a type with a handful of samples is neither a spike nor
+    /// flat.
+    pub fn snake() -> Self {
+        OutcomeLikelihood::Gaussian(NormalWishart {
+            mean: [0.0; 3],
+            kappa: 0.01,
+            dof: 5.0,
+            scale: [0.02, 0.02, 0.05],
+        })
+    }
+}
 
 /// Hyperparameters of SC-Rmax.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -81,8 +128,13 @@ pub struct ScRmaxConfig {
     /// visited states when fewer than `K` have that many): a state with one or two samples
     /// is a poor centre, its law is mostly the smoothing prior.
     pub restart_min_samples: f64,
+    /// Seedings a restart fits, keeping the best: farthest-first, then k-means++ draws
+    /// ([`crate::clustering::seeded_centres_by`]).
+    pub restart_tries: usize,
     /// How unknown pairs are valued, and when a state's type is identified.
     pub exploration: Exploration,
+    /// Which data tell the types apart.
+    pub likelihood: OutcomeLikelihood,
     /// Seed of the initial `Theta` (it breaks the symmetry between types).
     pub seed: u64,
     /// Planning stopping rule.
@@ -90,10 +142,27 @@ pub struct ScRmaxConfig {
 }
 
 impl ScRmaxConfig {
+    /// The same configuration with outcome likelihood `likelihood`. The Gaussian one also
+    /// fits eight seedings per restart: its per-site log-likelihoods grow with every
+    /// continuous sample, so EM's basins are narrow and one seeding is a poor bet (a design
+    /// choice; the gain is not yet measured, `docs/snake_types.md`).
+    pub fn with_likelihood(self, likelihood: OutcomeLikelihood) -> Self {
+        let restart_tries = match likelihood {
+            OutcomeLikelihood::Categorical => self.restart_tries,
+            OutcomeLikelihood::Gaussian(_) => 8,
+        };
+        ScRmaxConfig {
+            likelihood,
+            restart_tries,
+            ..self
+        }
+    }
+
     /// Defaults for `n_types` types and threshold `m`: `alpha0 = 0.5`, `eta = 0.5`, `tau = 0.9`, one
     /// sweep per update (updates come every step online, so EM converges across steps), a
     /// restart test every 100 updates, seeded on states with at least 5 samples (about what
-    /// identifying a state's type takes among the grid's laws), `model-bonus` exploration.
+    /// identifying a state's type takes among the grid's laws), `model-bonus` exploration,
+    /// the categorical likelihood.
     pub fn new(n_types: usize, m: f64, seed: u64) -> Self {
         ScRmaxConfig {
             n_types,
@@ -104,7 +173,9 @@ impl ScRmaxConfig {
             membership_threshold: 0.9,
             restart_every: 100,
             restart_min_samples: 5.0,
+            restart_tries: 1,
             exploration: Exploration::default(),
+            likelihood: OutcomeLikelihood::Categorical,
             seed,
             vi: ValueIteration::default(),
         }
@@ -116,19 +187,25 @@ impl ScRmaxConfig {
 pub struct ScRmax {
     cfg: ScRmaxConfig,
     counts: CountTable,
-    /// `theta_kao`, `K x A x H`.
+    /// Which states share a type, and their frames.
+    sites: Sites,
+    /// The states of each site.
+    members: Vec<Vec<StateId>>,
+    /// `theta_kfao`, `K x F x A x H`.
     theta: Vec<f64>,
+    /// `N(mu_kfa, Sigma_kfa)`, `K x F x A` (empty with the categorical likelihood).
+    gauss: Vec<GaussianLaw>,
     /// `pi_k`.
     pi: Vec<f64>,
-    /// `lambda_sk`, `S x K`.
+    /// `lambda_gk`, `G x K`.
     lambda: Vec<f64>,
-    /// `conf_s`, `nov_s` and `spread_s`.
+    /// `conf_g`, `nov_g` and `spread_g`.
     evidence: Vec<TypeEvidence>,
-    /// `ln DM(n_s)` of Eq. N and the state total it was computed at (-1: stale). Counts only
-    /// grow between replacements, so an unchanged total means unchanged counts, and an
-    /// online update recomputes one state's log-Gamma sums instead of every state's.
+    /// The fresh-type marginal of Eq. N and the site total it was computed at (-1: stale).
+    /// Counts only grow between replacements, so an unchanged total means unchanged data,
+    /// and an online update recomputes one site's marginal instead of every site's.
     fresh_marginal: Vec<(f64, f64)>,
-    /// `N_ka`, `K x A`.
+    /// `N_kfa`, `K x F x A`.
     effective: Vec<f64>,
     /// `P(o | s, a)`, `c_sa`, `b_sa` and the held identifications.
     tables: PlanningTables,
@@ -147,39 +224,70 @@ impl ScRmax {
             ));
         }
         cfg.exploration.validate().map_err(RamError::InvalidModel)?;
+        if let OutcomeLikelihood::Gaussian(prior) = &cfg.likelihood {
+            prior.validate().map_err(RamError::InvalidModel)?;
+        }
         let valid = cfg.damping > 0.0
             && cfg.damping <= 1.0
             && cfg.alpha0 > 0.0
             && cfg.m.is_finite()
-            && cfg.restart_min_samples.is_finite();
+            && cfg.restart_min_samples.is_finite()
+            && cfg.restart_tries > 0;
         if !valid {
             return Err(RamError::InvalidModel(format!(
-                "SC-Rmax needs 0 < damping <= 1, alpha0 > 0, a finite m and restart minimum (got {}, {}, {}, {})",
-                cfg.damping, cfg.alpha0, cfg.m, cfg.restart_min_samples
+                "SC-Rmax needs 0 < damping <= 1, alpha0 > 0, a finite m and restart minimum, and a restart try (got {}, {}, {}, {}, {})",
+                cfg.damping, cfg.alpha0, cfg.m, cfg.restart_min_samples, cfg.restart_tries
             )));
         }
         let spec = *env.ram.spec();
-        let (k, na, h) = (cfg.n_types, spec.n_actions, spec.n_outcomes);
+        let sites = env.sites.clone();
+        let (k, nf, na, h) = (
+            cfg.n_types,
+            sites.n_frames(),
+            spec.n_actions,
+            spec.n_outcomes,
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        let mut theta: Vec<f64> = (0..k * na * h).map(|_| 0.5 + rng.random::<f64>()).collect();
+        let mut theta: Vec<f64> = (0..k * nf * na * h)
+            .map(|_| 0.5 + rng.random::<f64>())
+            .collect();
         for row in theta.chunks_mut(h) {
             let z: f64 = row.iter().sum();
             row.iter_mut().for_each(|t| *t /= z);
         }
+        // Gaussian laws start at the prior's, their means jittered by a tenth of its spread.
+        let gauss = match &cfg.likelihood {
+            OutcomeLikelihood::Categorical => Vec::new(),
+            OutcomeLikelihood::Gaussian(prior) => {
+                let base = prior.map_law(&Default::default());
+                (0..k * nf * na)
+                    .map(|_| {
+                        let jitter = nalgebra::Vector3::from(
+                            prior.scale.map(|s| 0.1 * s * (rng.random::<f64>() - 0.5)),
+                        );
+                        GaussianLaw::new(base.mean + jitter, base.cov).expect("the prior's law")
+                    })
+                    .collect()
+            }
+        };
         let pi = vec![1.0 / k as f64; k];
-        let mut lambda = Vec::with_capacity(spec.n_states * k);
-        for _ in 0..spec.n_states {
+        let n_sites = sites.n_sites();
+        let mut lambda = Vec::with_capacity(n_sites * k);
+        for _ in 0..n_sites {
             lambda.extend_from_slice(&pi);
         }
         Ok(ScRmax {
             cfg,
             counts: CountTable::new(spec),
+            members: sites.members(),
+            sites,
             theta,
+            gauss,
             pi,
             lambda,
-            evidence: vec![TypeEvidence::default(); spec.n_states],
-            fresh_marginal: vec![(0.0, -1.0); spec.n_states],
-            effective: vec![0.0; k * na],
+            evidence: vec![TypeEvidence::default(); n_sites],
+            fresh_marginal: vec![(0.0, -1.0); n_sites],
+            effective: vec![0.0; k * nf * na],
             tables: PlanningTables::new(spec),
             log_likelihood: 0.0,
             updates: 0,
@@ -192,150 +300,47 @@ impl ScRmax {
         &self.cfg
     }
 
-    /// The membership `lambda_s.` of state `s` (length `K`).
+    /// The membership `lambda_g.` of state `s`'s site `g` (length `K`).
     pub fn membership(&self, s: usize) -> &[f64] {
-        &self.lambda[s * self.cfg.n_types..(s + 1) * self.cfg.n_types]
+        let g = self.sites.site(s);
+        &self.lambda[g * self.cfg.n_types..(g + 1) * self.cfg.n_types]
     }
 
-    /// The membership confidence `conf_s = 1 - H(l_s) / ln K`.
+    /// The membership confidence `conf_g = 1 - H(l_g) / ln K` of state `s`'s site.
     pub fn confidence(&self, s: usize) -> f64 {
-        self.evidence[s].confidence
+        self.evidence[self.sites.site(s)].confidence
     }
 
-    /// What the learner knows about state `s`'s type: `conf_s`, `nov_s` (Eq. N), `spread_s`.
+    /// What the learner knows about state `s`'s type: `conf`, `nov` (Eq. N), `spread` of its site.
     pub fn evidence(&self, s: usize) -> TypeEvidence {
-        self.evidence[s]
+        self.evidence[self.sites.site(s)]
     }
 
-    /// The outcome model `theta_ka.` of type `k` and action `a`.
-    pub fn type_model(&self, k: usize, a: usize) -> &[f64] {
+    /// The outcome model `theta_kfa.` of type `k` seen in frame `f`, action `a`.
+    pub fn type_model(&self, k: usize, f: usize, a: usize) -> &[f64] {
         let h = self.counts.spec().n_outcomes;
-        let i = (k * self.counts.spec().n_actions + a) * h;
+        let i = self.kfa(k, f, a) * h;
         &self.theta[i..i + h]
     }
 
-    /// `ln p(D | Theta, pi) = sum_s ln sum_k pi_k prod_{a,o} theta_kao^{n_sao}` after the last E-step.
+    /// The relocation law `N(mu_kfa, Sigma_kfa)` (`None` with the categorical likelihood).
+    pub fn relocation_law(&self, k: usize, f: usize, a: usize) -> Option<&GaussianLaw> {
+        self.gauss.get(self.kfa(k, f, a))
+    }
+
+    /// Flat index of `(k, f, a)` in a `K x F x A` table.
+    #[inline]
+    fn kfa(&self, k: usize, f: usize, a: usize) -> usize {
+        (k * self.sites.n_frames() + f) * self.counts.spec().n_actions + a
+    }
+
+    /// `ln p(D | Theta, pi) = sum_g ln sum_k pi_k exp(sum_{s in g} ll_sk)` after the last E-step.
     pub fn log_likelihood(&self) -> f64 {
         self.log_likelihood
     }
 
-    /// Runs EM sweeps with damping `eta` until the log-likelihood gains less than `tol`
-    /// or `max_sweeps` ran; returns the sweeps run. Batch fitting uses `eta = 1`.
-    pub fn fit(&mut self, damping: f64, max_sweeps: usize, tol: f64) -> usize {
-        let mut last = f64::NEG_INFINITY;
-        for i in 1..=max_sweeps {
-            self.em_sweep(damping);
-            if (self.log_likelihood - last).abs() < tol {
-                return i;
-            }
-            last = self.log_likelihood;
-        }
-        max_sweeps
-    }
-
-    /// One E-step followed by one damped M-step (the module docs give the formulas).
-    pub fn em_sweep(&mut self, damping: f64) {
-        self.e_step();
-        self.m_step(damping);
-    }
-
-    /// E-step (Eq. 3): `lambda_sk ∝ pi_k prod theta_kao^n_sao`, in log space; also `conf_s`
-    /// and `nov_s` (Eq. N).
-    fn e_step(&mut self) {
-        let spec = *self.counts.spec();
-        let (kk, per_state) = (self.cfg.n_types, spec.n_actions * spec.n_outcomes);
-        let log_theta: Vec<f64> = self.theta.iter().map(|t| t.ln()).collect();
-        let log_pi: Vec<f64> = self.pi.iter().map(|p| p.ln()).collect();
-        let ln_k = (kk as f64).ln();
-        let mut ll = vec![0.0; kk];
-        let mut total_ll = 0.0;
-        for s in 0..spec.n_states {
-            let n = &self.counts.as_slice()[s * per_state..(s + 1) * per_state];
-            let lam = &mut self.lambda[s * kk..(s + 1) * kk];
-            if n.iter().all(|&c| c == 0.0) {
-                lam.copy_from_slice(&self.pi);
-                self.evidence[s] = TypeEvidence {
-                    confidence: 0.0,
-                    novelty: 1.0,
-                    spread: 0.0,
-                };
-                continue;
-            }
-            for (k, l) in ll.iter_mut().enumerate() {
-                let lt = &log_theta[k * per_state..(k + 1) * per_state];
-                *l = n.iter().zip(lt).map(|(c, t)| c * t).sum();
-            }
-            // Likelihood-only posterior for the confidence and the novelty.
-            let (entropy, ln_types) = softmax_entropy(&ll, lam);
-            let total: f64 = n.iter().sum();
-            let (cached, at) = self.fresh_marginal[s];
-            let ln_fresh = if at == total {
-                cached
-            } else {
-                let fresh = n
-                    .chunks(spec.n_outcomes)
-                    .filter(|row| row.iter().any(|&c| c > 0.0))
-                    .map(|row| ln_marginal(row, self.cfg.alpha0))
-                    .sum();
-                self.fresh_marginal[s] = (fresh, total);
-                fresh
-            };
-            let e = &mut self.evidence[s];
-            e.confidence = if kk > 1 {
-                (1.0 - entropy / ln_k).clamp(0.0, 1.0)
-            } else {
-                1.0
-            };
-            e.novelty = 1.0 / (1.0 + (ln_types - ln_k - ln_fresh).exp());
-            for (l, lp) in ll.iter_mut().zip(&log_pi) {
-                *l += lp;
-            }
-            let (_, lse) = softmax_entropy(&ll, lam);
-            total_ll += lse;
-        }
-        self.log_likelihood = total_ll;
-    }
-
-    /// Damped M-step: `Theta <- (1 - eta) Theta + eta Theta_hat`; also `N_ka`.
-    fn m_step(&mut self, damping: f64) {
-        let spec = *self.counts.spec();
-        let (kk, h) = (self.cfg.n_types, spec.n_outcomes);
-        let per_state = spec.n_actions * h;
-        let mut acc = vec![0.0; kk * per_state];
-        let mut pi_acc = vec![1.0; kk];
-        let mut visited = 0.0;
-        for s in 0..spec.n_states {
-            let n = &self.counts.as_slice()[s * per_state..(s + 1) * per_state];
-            if n.iter().all(|&c| c == 0.0) {
-                continue;
-            }
-            visited += 1.0;
-            for k in 0..kk {
-                let l = self.lambda[s * kk + k];
-                pi_acc[k] += l;
-                if l < 1e-12 {
-                    continue;
-                }
-                for (a, c) in acc[k * per_state..(k + 1) * per_state].iter_mut().zip(n) {
-                    *a += l * c;
-                }
-            }
-        }
-        for (ka, row) in acc.chunks(h).enumerate() {
-            let n_ka: f64 = row.iter().sum();
-            self.effective[ka] = n_ka;
-            let z = h as f64 * self.cfg.alpha0 + n_ka;
-            for (t, &c) in self.theta[ka * h..(ka + 1) * h].iter_mut().zip(row) {
-                *t = (1.0 - damping) * *t + damping * (self.cfg.alpha0 + c) / z;
-            }
-        }
-        let z = kk as f64 + visited;
-        for (p, a) in self.pi.iter_mut().zip(&pi_acc) {
-            *p = (1.0 - damping) * *p + damping * a / z;
-        }
-    }
-
-    /// `P(o | s, a) = sum_k lambda_sk theta_kao`, `spread_s`, `c_sa` and `b_sa` for every pair.
+    /// `P(o | s, a) = sum_k lambda_{g(s) k} theta_{k f(s) a o}`, `spread_g` (the largest over
+    /// the site's states), `c_sa` and `b_sa` for every pair.
     fn refresh_model(&mut self) {
         let spec = *self.counts.spec();
         let (kk, na, h) = (self.cfg.n_types, spec.n_actions, spec.n_outcomes);
@@ -345,15 +350,19 @@ impl ScRmax {
             self.cfg.m,
             self.planner.backup.r_max(),
         );
+        self.evidence.iter_mut().for_each(|e| e.spread = 0.0);
         for s in 0..spec.n_states {
-            let lam = &self.lambda[s * kk..(s + 1) * kk];
+            let (g, f) = (self.sites.site(s), self.sites.frame(s));
+            let lam = &self.lambda[g * kk..(g + 1) * kk];
+            let (theta, nf) = (&self.theta, self.sites.n_frames());
+            let law = |k: usize| {
+                let i = (k * nf + f) * per_state;
+                &theta[i..i + per_state]
+            };
             let p = self.tables.laws_mut(s);
             p.fill(0.0);
             for (k, &l) in lam.iter().enumerate() {
-                for (pp, t) in p
-                    .iter_mut()
-                    .zip(&self.theta[k * per_state..(k + 1) * per_state])
-                {
+                for (pp, t) in p.iter_mut().zip(law(k)) {
                     *pp += l * t;
                 }
             }
@@ -362,41 +371,28 @@ impl ScRmax {
                 let mix = &p[a * h..(a + 1) * h];
                 let mut pair = 0.0;
                 for (k, &l) in lam.iter().enumerate() {
-                    let t = &self.theta[k * per_state + a * h..k * per_state + (a + 1) * h];
+                    let t = &law(k)[a * h..(a + 1) * h];
                     pair += l * t.iter().zip(mix).map(|(t, m)| (t - m).abs()).sum::<f64>();
                 }
                 spread = spread.max(pair);
             }
-            self.evidence[s].spread = spread;
-            let k_map = argmax(lam) as usize;
+            let e = &mut self.evidence[g];
+            e.spread = e.spread.max(spread);
+        }
+        for s in 0..spec.n_states {
+            let (g, f) = (self.sites.site(s), self.sites.frame(s));
+            let k_map = argmax(&self.lambda[g * kk..(g + 1) * kk]) as usize;
+            let i = self.kfa(k_map, f, 0);
             self.tables.judge_state(
                 &rule,
                 s,
-                &self.evidence[s],
+                &self.evidence[g],
                 k_map as u32,
                 &self.counts,
-                &self.effective[k_map * na..(k_map + 1) * na],
+                &self.effective[i..i + na],
             );
         }
     }
-}
-
-/// Writes `softmax(x)` into `out`; returns its entropy and `ln sum exp x`.
-fn softmax_entropy(x: &[f64], out: &mut [f64]) -> (f64, f64) {
-    let max = x.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    let mut z = 0.0;
-    for (o, &v) in out.iter_mut().zip(x) {
-        *o = (v - max).exp();
-        z += *o;
-    }
-    let mut entropy = 0.0;
-    for o in out.iter_mut() {
-        *o /= z;
-        if *o > 0.0 {
-            entropy -= *o * o.ln();
-        }
-    }
-    (entropy, max + z.ln())
 }
 
 impl Learner for ScRmax {
@@ -446,7 +442,13 @@ impl Learner for ScRmax {
     }
 
     fn types(&self) -> Vec<u32> {
-        self.lambda.chunks(self.cfg.n_types).map(argmax).collect()
+        let kk = self.cfg.n_types;
+        (0..self.counts.spec().n_states)
+            .map(|s| {
+                let g = self.sites.site(s);
+                argmax(&self.lambda[g * kk..(g + 1) * kk])
+            })
+            .collect()
     }
 
     fn n_types(&self) -> usize {

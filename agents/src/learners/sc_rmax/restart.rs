@@ -2,27 +2,58 @@
 //! explains the counts better, with the types renamed to keep their labels.
 
 use super::ScRmax;
-use crate::clustering::{farthest_first, smoothed_law, state_total};
+use crate::clustering::{farthest_first_by, seeded_centres_by};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 impl ScRmax {
     /// Fits a fresh model by batch EM from farthest-first types
-    /// ([`crate::clustering::farthest_first`]) and
+    /// ([`crate::clustering::farthest_first_by`] over the sites) and
     /// adopts it if it explains the counts better than the current one. Returns the sweeps spent.
+    /// With `restart_tries > 1` it also fits that many less one k-means++ seedings, drawn
+    /// from a stream of `(seed, updates)`, and adopts the best of all.
     pub fn restart(&mut self) -> usize {
         const SWEEPS: usize = 100;
-        let Some(theta) = self.farthest_first() else {
+        let Some((candidates, first)) = self.farthest_first() else {
             return 0;
         };
-        let mut fresh = self.clone();
-        fresh.theta = theta;
-        fresh.pi.fill(1.0 / self.cfg.n_types as f64);
-        let used = fresh.fit(1.0, SWEEPS, 1e-6);
-        self.e_step();
-        if fresh.log_likelihood > self.log_likelihood + 1e-6 {
-            fresh.relabel_like(&self.theta);
-            *self = fresh;
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(self.cfg.seed ^ (self.updates as u64).rotate_left(32));
+        let mut used = 1;
+        let mut best: Option<ScRmax> = None;
+        for attempt in 0..self.cfg.restart_tries {
+            let centres = if attempt == 0 {
+                first.clone()
+            } else {
+                match seeded_centres_by(
+                    &candidates,
+                    self.cfg.n_types,
+                    |g, h| self.site_distance(g, h),
+                    &mut rng,
+                ) {
+                    Some(c) => c,
+                    None => break,
+                }
+            };
+            let mut fresh = self.clone();
+            fresh.seed_laws(&centres);
+            fresh.pi.fill(1.0 / self.cfg.n_types as f64);
+            used += fresh.fit(1.0, SWEEPS, 1e-6);
+            if best
+                .as_ref()
+                .is_none_or(|b| fresh.log_likelihood > b.log_likelihood)
+            {
+                best = Some(fresh);
+            }
         }
-        used + 1
+        self.e_step();
+        if let Some(mut fresh) = best {
+            if fresh.log_likelihood > self.log_likelihood + 1e-6 {
+                fresh.relabel_like(&self.theta);
+                *self = fresh;
+            }
+        }
+        used
     }
 
     /// Renames the types so that each keeps, as far as it can, the label of the old type
@@ -30,6 +61,7 @@ impl ScRmax {
     /// model is unchanged; labels stay put across a restart, so a state's identification
     /// ([`crate::learners::ExplorationRule::identify`]) and the reported types survive it.
     fn relabel_like(&mut self, old_theta: &[f64]) {
+        let old_gauss = self.gauss.clone();
         let kk = self.cfg.n_types;
         let block = self.theta.len() / kk;
         let distance = |new: usize, old: usize| -> f64 {
@@ -61,6 +93,13 @@ impl ScRmax {
             out
         };
         self.theta = permute(&self.theta, block);
+        if !old_gauss.is_empty() {
+            let width = old_gauss.len() / kk;
+            for (n, &o) in label.iter().enumerate() {
+                self.gauss[o * width..(o + 1) * width]
+                    .copy_from_slice(&old_gauss[n * width..(n + 1) * width]);
+            }
+        }
         self.pi = permute(&self.pi, 1);
         self.effective = permute(&self.effective, self.effective.len() / kk);
         for row in self.lambda.chunks_mut(kk) {
@@ -71,21 +110,17 @@ impl ScRmax {
         }
     }
 
-    /// Farthest-first initial types ([`crate::clustering::farthest_first`] over the states
-    /// with at least `restart_min_samples` samples, or every visited state when fewer than
-    /// `K` have that many): each centre's smoothed outcome laws. `None` with fewer than `K`
-    /// visited states.
-    fn farthest_first(&self) -> Option<Vec<f64>> {
-        let spec = *self.counts.spec();
-        let (na, h) = (spec.n_actions, spec.n_outcomes);
-        let alpha = self.cfg.alpha0;
-        let visited: Vec<usize> = (0..spec.n_states)
-            .filter(|&s| state_total(&self.counts, s) > 0.0)
+    /// Farthest-first initial centres among the sites with at least `restart_min_samples`
+    /// samples, or every visited site when fewer than `K` have that many
+    /// ([`ScRmax::site_distance`]), with the candidates. `None` with fewer than `K` visited sites.
+    fn farthest_first(&self) -> Option<(Vec<usize>, Vec<usize>)> {
+        let visited: Vec<usize> = (0..self.sites.n_sites())
+            .filter(|&g| self.site_total(g) > 0.0)
             .collect();
         let seasoned: Vec<usize> = visited
             .iter()
             .copied()
-            .filter(|&s| state_total(&self.counts, s) >= self.cfg.restart_min_samples)
+            .filter(|&g| self.site_total(g) >= self.cfg.restart_min_samples)
             .collect();
         let k = self.cfg.n_types;
         let candidates = if seasoned.len() >= k {
@@ -93,31 +128,13 @@ impl ScRmax {
         } else {
             &visited
         };
-        let centres = farthest_first(&self.counts, candidates, k, alpha)?;
-        // Each centre's laws; actions it has no data for take the pooled law of all states.
-        let pooled: Vec<Vec<f64>> = (0..na)
-            .map(|a| {
-                let mut row = vec![alpha; h];
-                for &s in &visited {
-                    for (r, c) in row.iter_mut().zip(self.counts.row(s, a)) {
-                        *r += c;
-                    }
-                }
-                let z: f64 = row.iter().sum();
-                row.into_iter().map(|r| r / z).collect()
-            })
-            .collect();
-        let mut theta = Vec::with_capacity(self.theta.len());
-        for &c in &centres {
-            for (a, pooled_a) in pooled.iter().enumerate() {
-                theta.extend(if self.counts.visits(c, a) > 0.0 {
-                    smoothed_law(&self.counts, c, a, alpha)
-                } else {
-                    pooled_a.clone()
-                });
-            }
-        }
-        Some(theta)
+        let centres = farthest_first_by(
+            candidates,
+            k,
+            |g| self.site_total(g),
+            |g, h| self.site_distance(g, h),
+        )?;
+        Some((candidates.clone(), centres))
     }
 }
 

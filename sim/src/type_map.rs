@@ -1,0 +1,300 @@
+//! Learning the terrain map on the physics snake MDP: SC-Rmax told `K` acts on its own policy
+//! with many snakes in one Rapier world, and the cell map it infers (one latent type per cell,
+//! [`agents::model::Sites`]) is scored against the terrain as the samples come in.
+//!
+//! Two scores per evaluation, both over the cells with at least one terrain relocation (wall
+//! contacts do not count):
+//! - the adjusted Rand index of the learned cell types against the terrain types;
+//! - one-to-one agreement: the share of those cells whose learned type maps to their terrain
+//!   under the best one-to-one map from learned types to terrains ([`one_to_one_agreement`]).
+//!
+//! The separability measurement (`sim --bin separability`) found every pair of terrains
+//! separable on the continuous relocation, so the achievable partition is the true one.
+
+use crate::config::{LayoutSource, SimConfig};
+use crate::mdp::MultiSnakeMdp;
+use crate::terrain::{Terrain, TerrainType};
+use agents::clustering::NormalWishart;
+use agents::experiment::adjusted_rand_index;
+use agents::learners::{Learner, OutcomeLikelihood, ScRmax, ScRmaxConfig};
+use agents::model::{ActionId, Moments};
+use serde::Serialize;
+
+/// What one run does.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TypeMapPlan {
+    /// Transitions in all (over every snake).
+    pub samples: usize,
+    /// Snakes in the world, each acting on the learner's greedy policy; the learner updates
+    /// after every round of `snakes` transitions.
+    pub snakes: usize,
+    /// Score the map every this many transitions.
+    pub eval_every: usize,
+    /// SC-Rmax's `K`.
+    pub n_types: usize,
+    /// Known-ness threshold `m`.
+    pub m: f64,
+}
+
+/// What one run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct TypeMapRun {
+    /// The layout's name.
+    pub layout: String,
+    /// `gaussian` or `categorical`.
+    pub likelihood: &'static str,
+    /// The learner's and the snakes' seed.
+    pub seed: u64,
+    /// Transitions at each evaluation.
+    pub eval_samples: Vec<usize>,
+    /// Cells scored at each evaluation.
+    pub cells_seen: Vec<usize>,
+    /// ARI at each evaluation.
+    pub ari: Vec<f64>,
+    /// One-to-one agreement at each evaluation.
+    pub agreement: Vec<f64>,
+    /// Interior cells: those whose eight neighbours (within the grid) share their terrain,
+    /// so the body never straddles two terrains there.
+    pub interior_cells: usize,
+    /// ARI over the seen interior cells at each evaluation.
+    pub interior_ari: Vec<f64>,
+    /// Transitions until the ARI reaches `0.8` and stays there (`None`: censored).
+    pub samples_to_map: Option<usize>,
+    /// What the model could do with the final data (Gaussian runs only): the share of seen
+    /// cells that laws fitted on the true partition classify as their own terrain, and the
+    /// log-likelihood of the true partition against the learner's. A learner below the
+    /// first with a higher log-likelihood than the second is limited by its model, not by
+    /// its search.
+    pub true_laws: Option<TrueLawCheck>,
+}
+
+/// The final data scored under laws fitted on the true partition ([`TypeMapRun::true_laws`]).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TrueLawCheck {
+    /// Share of seen cells whose data are most likely under their own terrain's laws.
+    pub agreement: f64,
+    /// `sum_s sum_a ln N(x_sa | true laws of s)`.
+    pub log_likelihood: f64,
+    /// The learner's log-likelihood of the same data (its mixture, after the last E-step).
+    pub learner_log_likelihood: f64,
+}
+
+/// Fits one Gaussian per (terrain, heading, action) on the true partition and scores every
+/// seen cell's data under each terrain's laws.
+fn true_law_check(
+    learner: &ScRmax,
+    prior: &NormalWishart,
+    truth: &[u32],
+    seen: &[usize],
+    n_terrains: usize,
+) -> TrueLawCheck {
+    let moments = learner.counts().moments();
+    let (nf, na) = (
+        learner.spec().n_states / truth.len(),
+        learner.spec().n_actions,
+    );
+    let mut pooled = vec![Moments::default(); n_terrains * nf * na];
+    for &c in seen {
+        for f in 0..nf {
+            for a in 0..na {
+                pooled[(truth[c] as usize * nf + f) * na + a]
+                    .add_weighted(moments.get(c * nf + f, a), 1.0);
+            }
+        }
+    }
+    let laws: Vec<_> = pooled.iter().map(|m| prior.map_law(m)).collect();
+    let (mut right, mut total_ll) = (0usize, 0.0);
+    for &c in seen {
+        let ll: Vec<f64> = (0..n_terrains)
+            .map(|t| {
+                (0..nf * na)
+                    .map(|fa| {
+                        laws[t * nf * na + fa].ln_likelihood(moments.get(c * nf + fa / na, fa % na))
+                    })
+                    .sum()
+            })
+            .collect();
+        let best = (0..n_terrains)
+            .max_by(|&a, &b| ll[a].total_cmp(&ll[b]))
+            .unwrap_or(0);
+        right += (best == truth[c] as usize) as usize;
+        total_ll += ll[truth[c] as usize];
+    }
+    TrueLawCheck {
+        agreement: right as f64 / seen.len().max(1) as f64,
+        log_likelihood: total_ll,
+        learner_log_likelihood: learner.log_likelihood(),
+    }
+}
+
+/// The name of a likelihood in reports.
+pub fn likelihood_name(l: &OutcomeLikelihood) -> &'static str {
+    match l {
+        OutcomeLikelihood::Categorical => "categorical",
+        OutcomeLikelihood::Gaussian(_) => "gaussian",
+    }
+}
+
+/// Runs SC-Rmax with `likelihood` on the physics MDP of `cfg` and scores its cell map.
+pub fn run(
+    cfg: &SimConfig,
+    layout: &str,
+    plan: &TypeMapPlan,
+    likelihood: OutcomeLikelihood,
+    seed: u64,
+) -> anyhow::Result<TypeMapRun> {
+    let terrain = Terrain::from_config(&cfg.terrain)?;
+    let (nx, ny) = (terrain.nx(), terrain.ny());
+    let truth: Vec<u32> = (0..nx * ny)
+        .map(|c| terrain.type_at(c % nx, c / nx).index() as u32)
+        .collect();
+    let mut mdp = MultiSnakeMdp::new(cfg.clone(), seed, plan.snakes)?;
+    let spec = mdp.spec().clone();
+    let sc_cfg = ScRmaxConfig::new(plan.n_types, plan.m, seed).with_likelihood(likelihood);
+    let mut learner = ScRmax::new(&spec, sc_cfg)?;
+    learner.update();
+    let mut out = TypeMapRun {
+        layout: layout.to_owned(),
+        likelihood: likelihood_name(&likelihood),
+        seed,
+        eval_samples: Vec::new(),
+        cells_seen: Vec::new(),
+        ari: Vec::new(),
+        agreement: Vec::new(),
+        interior_cells: 0,
+        interior_ari: Vec::new(),
+        samples_to_map: None,
+        true_laws: None,
+    };
+    let interior: Vec<bool> = (0..nx * ny)
+        .map(|c| {
+            let (x, y) = ((c % nx) as i64, (c / nx) as i64);
+            (-1..=1).all(|dy| {
+                (-1..=1).all(|dx| {
+                    let (u, v) = (x + dx, y + dy);
+                    u < 0
+                        || v < 0
+                        || u >= nx as i64
+                        || v >= ny as i64
+                        || truth[v as usize * nx + u as usize] == truth[c]
+                })
+            })
+        })
+        .collect();
+    out.interior_cells = interior.iter().filter(|&&i| i).count();
+    let headings = spec.sites.n_frames();
+    let mut taken = 0;
+    let mut next_eval = plan.eval_every;
+    while taken < plan.samples {
+        let actions: Vec<ActionId> = mdp
+            .states()
+            .iter()
+            .map(|&s| learner.policy()[s as usize])
+            .collect();
+        for step in mdp.step(&actions) {
+            learner.observe(&step.transition, 1.0)?;
+        }
+        taken += plan.snakes;
+        learner.update();
+        if taken >= next_eval || taken >= plan.samples {
+            next_eval += plan.eval_every;
+            let types = learner.types();
+            let seen = seen_cells(&learner, nx * ny, headings);
+            let learned: Vec<u32> = seen.iter().map(|&c| types[c * headings]).collect();
+            let known: Vec<u32> = seen.iter().map(|&c| truth[c]).collect();
+            out.eval_samples.push(taken);
+            out.cells_seen.push(seen.len());
+            out.ari.push(adjusted_rand_index(&learned, &known));
+            out.agreement.push(one_to_one_agreement(&learned, &known));
+            let inner: Vec<usize> = (0..seen.len()).filter(|&i| interior[seen[i]]).collect();
+            out.interior_ari.push(adjusted_rand_index(
+                &inner.iter().map(|&i| learned[i]).collect::<Vec<_>>(),
+                &inner.iter().map(|&i| known[i]).collect::<Vec<_>>(),
+            ));
+        }
+    }
+    if let OutcomeLikelihood::Gaussian(prior) = &likelihood {
+        let seen = seen_cells(&learner, nx * ny, headings);
+        let n_terrains = TerrainType::ALL.len();
+        out.true_laws = Some(true_law_check(&learner, prior, &truth, &seen, n_terrains));
+    }
+    let below: Vec<f64> = out.ari.iter().map(|a| -a).collect();
+    out.samples_to_map = agents::experiment::settle(&out.eval_samples, &below, -0.8);
+    Ok(out)
+}
+
+/// The cells with at least one terrain relocation (wall contacts do not count).
+fn seen_cells(learner: &ScRmax, cells: usize, headings: usize) -> Vec<usize> {
+    let moments = learner.counts().moments();
+    (0..cells)
+        .filter(|&c| {
+            (c * headings..(c + 1) * headings)
+                .any(|s| moments.state(s).iter().any(|m| m.weight > 0.0))
+        })
+        .collect()
+}
+
+/// The share of items whose learned label maps to their true label under the best
+/// one-to-one map from learned labels to true labels (labels without a partner count as
+/// wrong). Exhaustive over the maps: labels are terrain types, a handful.
+pub fn one_to_one_agreement(learned: &[u32], truth: &[u32]) -> f64 {
+    if learned.is_empty() {
+        return 0.0;
+    }
+    let n_l = learned.iter().max().map_or(0, |&m| m as usize + 1);
+    let n_t = truth.iter().max().map_or(0, |&m| m as usize + 1);
+    let mut table = vec![vec![0usize; n_t]; n_l];
+    for (&l, &t) in learned.iter().zip(truth) {
+        table[l as usize][t as usize] += 1;
+    }
+    fn best(table: &[Vec<usize>], row: usize, used: &mut Vec<bool>) -> usize {
+        if row == table.len() {
+            return 0;
+        }
+        let mut top = best(table, row + 1, used);
+        for t in 0..used.len() {
+            if !used[t] {
+                used[t] = true;
+                top = top.max(table[row][t] + best(table, row + 1, used));
+                used[t] = false;
+            }
+        }
+        top
+    }
+    best(&table, 0, &mut vec![false; n_t]) as f64 / learned.len() as f64
+}
+
+/// The layouts a type-map run scores: the default seeded map and two more seeds of it, or
+/// the config's own layout when it is not seeded.
+pub fn layouts(cfg: &SimConfig) -> Vec<(String, SimConfig)> {
+    match &cfg.terrain.layout {
+        LayoutSource::Seeded { seed, patches } => [*seed, seed + 4, seed + 16]
+            .into_iter()
+            .map(|s| {
+                let mut c = cfg.clone();
+                c.terrain.layout = LayoutSource::Seeded {
+                    seed: s,
+                    patches: *patches,
+                };
+                (format!("seeded-{s}"), c)
+            })
+            .collect(),
+        _ => vec![("config".to_owned(), cfg.clone())],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn agreement_finds_the_best_one_to_one_map() {
+        // Learned labels are a renaming of the truth except one item.
+        let truth = [0, 0, 1, 1, 2, 2, 3, 3];
+        let learned = [2, 2, 0, 0, 1, 1, 3, 1];
+        assert!((one_to_one_agreement(&learned, &truth) - 7.0 / 8.0).abs() < 1e-12);
+        // Two true types merged into one learned type: at most one of them maps.
+        let merged = [0, 0, 0, 0, 1, 1, 2, 2];
+        assert!((one_to_one_agreement(&merged, &truth) - 6.0 / 8.0).abs() < 1e-12);
+    }
+}
