@@ -326,7 +326,7 @@ proptest! {
         const LAWS: [[f64; 3]; 3] = [[0.8, 0.1, 0.1], [0.1, 0.8, 0.1], [0.3, 0.3, 0.4]];
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut counts = CountTable::new(SMALL);
-        let mut c = CrpClustering::new(SMALL, CrpConfig { concentration: alpha, prior_strength: beta });
+        let mut c = CrpClustering::new(SMALL, CrpConfig { concentration: alpha, prior_strength: beta, relocation_prior: None });
         for op in ops {
             match op {
                 Op::Observe { state, law, n } => {

@@ -1,10 +1,12 @@
 //! SC-Rmax on continuous relocations: one latent type per cell shared by its headings, laws
 //! that depend on the heading, wall contacts out of the type likelihood.
 
+use agents::clustering::CrpConfig;
 use agents::envs::snake::{CellState, SnakeGrid, SnakeTaskConfig};
 use agents::envs::standard_normal;
 use agents::experiment::adjusted_rand_index;
 use agents::learners::{Learner, OutcomeLikelihood, ScRmax, ScRmaxConfig};
+use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
 use agents::model::{Displacement, EnvSpec, Transition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -67,24 +69,35 @@ fn sample(
     (out, terrain)
 }
 
-/// Feeds the transitions, updates until a restart has run, and returns the ARI of the
-/// learned cell map (the type of each cell's heading-0 state) against the terrain.
-fn cell_ari(spec: &EnvSpec, grid: SnakeGrid, data: &[Transition], terrain: &[u32]) -> f64 {
-    let cfg = ScRmaxConfig::new(K, 30.0, 5).with_likelihood(OutcomeLikelihood::snake());
-    let mut sc = ScRmax::new(spec, cfg).unwrap();
+/// Feeds the transitions, updates `updates` times, and returns the ARI of the learned cell
+/// map (the type of each cell's heading-0 state) against the terrain.
+fn learned_ari(
+    learner: &mut dyn Learner,
+    updates: usize,
+    grid: SnakeGrid,
+    data: &[Transition],
+    terrain: &[u32],
+) -> f64 {
     for t in data {
-        sc.observe(t, 1.0).unwrap();
+        learner.observe(t, 1.0).unwrap();
     }
-    for _ in 0..cfg.restart_every {
-        sc.update();
+    for _ in 0..updates {
+        learner.update();
     }
-    let types = sc.types();
+    let types = learner.types();
     // Every heading of a cell has the cell's type.
     for s in 0..types.len() {
         assert_eq!(types[s], types[s - s % 4], "state {s}");
     }
     let cells: Vec<u32> = (0..grid.nx * grid.ny).map(|c| types[4 * c]).collect();
     adjusted_rand_index(&cells, terrain)
+}
+
+/// [`learned_ari`] of SC-Rmax told `K`, updated until a restart has run.
+fn cell_ari(spec: &EnvSpec, grid: SnakeGrid, data: &[Transition], terrain: &[u32]) -> f64 {
+    let cfg = ScRmaxConfig::new(K, 30.0, 5).with_likelihood(OutcomeLikelihood::snake());
+    let mut sc = ScRmax::new(spec, cfg).unwrap();
+    learned_ari(&mut sc, cfg.restart_every, grid, data, terrain)
 }
 
 #[test]
@@ -120,4 +133,40 @@ fn wall_contacts_would_blur_the_types_if_they_were_in_the_likelihood() {
         .collect();
     let blurred = cell_ari(&spec, grid, &unflagged, &terrain);
     assert!(blurred < flagged - 0.1, "{blurred} vs {flagged}");
+}
+
+#[test]
+fn the_crp_learner_finds_the_number_of_terrains_from_relocations_too() {
+    let task = SnakeTaskConfig::default();
+    let (spec, grid) = (task.spec(), task.grid);
+    let (data, terrain) = sample(&spec, grid, 2, 0.5, 2);
+    let OutcomeLikelihood::Gaussian(prior) = OutcomeLikelihood::snake() else {
+        unreachable!("the snake's likelihood is Gaussian")
+    };
+    let base = ScRmaxAutoConfig::new(30.0);
+    let cfg = ScRmaxAutoConfig {
+        crp: CrpConfig {
+            relocation_prior: Some(prior),
+            ..base.crp
+        },
+        ..base
+    };
+    let mut auto = ScRmaxAuto::new(&spec, cfg).unwrap();
+    // A split pass tries each type once, so three splits take three passes and more.
+    let ari = learned_ari(&mut auto, 5 * cfg.split_merge_every, grid, &data, &terrain);
+    assert_eq!(auto.n_types(), K);
+    assert!(ari > 0.95, "ARI {ari}");
+    // Scored on outcome counts (all the same outcome here) it cannot tell them apart.
+    let mut counts_only = ScRmaxAuto::new(&spec, base).unwrap();
+    let blind = learned_ari(
+        &mut counts_only,
+        base.split_merge_every,
+        grid,
+        &data,
+        &terrain,
+    );
+    assert!(
+        blind < 0.1,
+        "ARI {blind} from outcome counts that carry no signal"
+    );
 }

@@ -1,4 +1,4 @@
-//! Learning the terrain map on the physics snake MDP: SC-Rmax told `K` acts on its own policy
+//! Learning the terrain map on the physics snake MDP: SC-Rmax (told `K` or learning it) acts on its own policy
 //! with many snakes in one Rapier world, and the cell map it infers (one latent type per cell,
 //! [`agents::model::Sites`]) is scored against the terrain as the samples come in.
 //!
@@ -13,11 +13,13 @@
 
 use crate::config::{LayoutSource, SimConfig};
 use crate::mdp::MultiSnakeMdp;
-use crate::terrain::{Terrain, TerrainType};
+use crate::terrain::Terrain;
 use agents::clustering::NormalWishart;
 use agents::experiment::adjusted_rand_index;
-use agents::learners::{Learner, OutcomeLikelihood, ScRmax, ScRmaxConfig};
-use agents::model::{ActionId, Moments};
+use agents::learners::OutcomeLikelihood;
+use agents::learners::{AnyLearner, Clusters, ExplorationMode, Learner, LearnerParams};
+use agents::model::{ActionId, MomentTable, Moments};
+use agents::planning::ValueIteration;
 use serde::Serialize;
 
 /// What one run does.
@@ -30,8 +32,8 @@ pub struct TypeMapPlan {
     pub snakes: usize,
     /// Score the map every this many transitions.
     pub eval_every: usize,
-    /// SC-Rmax's `K`.
-    pub n_types: usize,
+    /// SC-Rmax's `K`, or `auto`.
+    pub clusters: Clusters,
     /// Known-ness threshold `m`.
     pub m: f64,
 }
@@ -49,6 +51,8 @@ pub struct TypeMapRun {
     pub eval_samples: Vec<usize>,
     /// Cells scored at each evaluation.
     pub cells_seen: Vec<usize>,
+    /// Types the learner uses at each evaluation.
+    pub n_types: Vec<usize>,
     /// ARI at each evaluation.
     pub ari: Vec<f64>,
     /// One-to-one agreement at each evaluation.
@@ -60,70 +64,88 @@ pub struct TypeMapRun {
     pub interior_ari: Vec<f64>,
     /// Transitions until the ARI reaches `0.8` and stays there (`None`: censored).
     pub samples_to_map: Option<usize>,
-    /// What the model could do with the final data (Gaussian runs only): the share of seen
-    /// cells that laws fitted on the true partition classify as their own terrain, and the
-    /// log-likelihood of the true partition against the learner's. A learner below the
-    /// first with a higher log-likelihood than the second is limited by its model, not by
-    /// its search.
-    pub true_laws: Option<TrueLawCheck>,
+    /// What the model could do with the final data: the share of seen cells that laws
+    /// fitted on the true partition classify as their own terrain, and the log-likelihood
+    /// of the data under the true partition and under the learner's, each with its own
+    /// fitted laws. A learner whose partition is wrong yet fits better is limited by its
+    /// model, not by its search.
+    pub true_laws: TrueLawCheck,
 }
 
-/// The final data scored under laws fitted on the true partition ([`TypeMapRun::true_laws`]).
-#[derive(Debug, Clone, Copy, Serialize)]
+/// The final data scored under laws fitted on a partition ([`TypeMapRun::true_laws`]).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct TrueLawCheck {
     /// Share of seen cells whose data are most likely under their own terrain's laws.
     pub agreement: f64,
-    /// `sum_s sum_a ln N(x_sa | true laws of s)`.
+    /// `sum_s sum_a ln N(x_sa | laws of the true partition)`.
     pub log_likelihood: f64,
-    /// The learner's log-likelihood of the same data (its mixture, after the last E-step).
+    /// The same with laws fitted on the learner's partition.
     pub learner_log_likelihood: f64,
 }
 
-/// Fits one Gaussian per (terrain, heading, action) on the true partition and scores every
-/// seen cell's data under each terrain's laws.
-fn true_law_check(
-    learner: &ScRmax,
+/// One Gaussian per (label, heading, action), fitted on the seen cells of `labels` (the
+/// posterior mode of [`NormalWishart`]); returns every seen cell's log-likelihood under
+/// each label.
+fn partition_fit(
+    moments: &MomentTable,
     prior: &NormalWishart,
-    truth: &[u32],
+    labels: &[u32],
     seen: &[usize],
-    n_terrains: usize,
-) -> TrueLawCheck {
-    let moments = learner.counts().moments();
-    let (nf, na) = (
-        learner.spec().n_states / truth.len(),
-        learner.spec().n_actions,
-    );
-    let mut pooled = vec![Moments::default(); n_terrains * nf * na];
+    (nf, na): (usize, usize),
+) -> Vec<Vec<f64>> {
+    let n_labels = labels.iter().max().map_or(1, |&m| m as usize + 1);
+    let cell_moments = |c: usize, fa: usize| moments.get(c * nf + fa / na, fa % na);
+    let mut pooled = vec![Moments::default(); n_labels * nf * na];
     for &c in seen {
-        for f in 0..nf {
-            for a in 0..na {
-                pooled[(truth[c] as usize * nf + f) * na + a]
-                    .add_weighted(moments.get(c * nf + f, a), 1.0);
-            }
+        for fa in 0..nf * na {
+            pooled[labels[c] as usize * nf * na + fa].add_weighted(cell_moments(c, fa), 1.0);
         }
     }
     let laws: Vec<_> = pooled.iter().map(|m| prior.map_law(m)).collect();
-    let (mut right, mut total_ll) = (0usize, 0.0);
-    for &c in seen {
-        let ll: Vec<f64> = (0..n_terrains)
-            .map(|t| {
-                (0..nf * na)
-                    .map(|fa| {
-                        laws[t * nf * na + fa].ln_likelihood(moments.get(c * nf + fa / na, fa % na))
-                    })
-                    .sum()
-            })
-            .collect();
-        let best = (0..n_terrains)
-            .max_by(|&a, &b| ll[a].total_cmp(&ll[b]))
-            .unwrap_or(0);
-        right += (best == truth[c] as usize) as usize;
-        total_ll += ll[truth[c] as usize];
-    }
+    seen.iter()
+        .map(|&c| {
+            (0..n_labels)
+                .map(|t| {
+                    (0..nf * na)
+                        .map(|fa| laws[t * nf * na + fa].ln_likelihood(cell_moments(c, fa)))
+                        .sum()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// [`TrueLawCheck`] of the learner's cell map `learned` against the terrain `truth`.
+fn true_law_check(
+    learner: &AnyLearner,
+    prior: &NormalWishart,
+    (truth, learned): (&[u32], &[u32]),
+    seen: &[usize],
+) -> TrueLawCheck {
+    let moments = learner.counts().moments();
+    let shape = (
+        learner.spec().n_states / truth.len(),
+        learner.spec().n_actions,
+    );
+    let own = |labels: &[u32], ll: &[Vec<f64>]| -> f64 {
+        seen.iter()
+            .zip(ll)
+            .map(|(&c, l)| l[labels[c] as usize])
+            .sum()
+    };
+    let true_ll = partition_fit(moments, prior, truth, seen, shape);
+    let learned_ll = partition_fit(moments, prior, learned, seen, shape);
+    let right = seen
+        .iter()
+        .zip(&true_ll)
+        .filter(|(&c, l)| {
+            (0..l.len()).max_by(|&a, &b| l[a].total_cmp(&l[b])) == Some(truth[c] as usize)
+        })
+        .count();
     TrueLawCheck {
         agreement: right as f64 / seen.len().max(1) as f64,
-        log_likelihood: total_ll,
-        learner_log_likelihood: learner.log_likelihood(),
+        log_likelihood: own(truth, &true_ll),
+        learner_log_likelihood: own(learned, &learned_ll),
     }
 }
 
@@ -150,8 +172,16 @@ pub fn run(
         .collect();
     let mut mdp = MultiSnakeMdp::new(cfg.clone(), seed, plan.snakes)?;
     let spec = mdp.spec().clone();
-    let sc_cfg = ScRmaxConfig::new(plan.n_types, plan.m, seed).with_likelihood(likelihood);
-    let mut learner = ScRmax::new(&spec, sc_cfg)?;
+    let params = LearnerParams {
+        m: plan.m,
+        n_types: 1,
+        seed,
+        exploration: ExplorationMode::default(),
+        likelihood,
+        vi: ValueIteration::default(),
+    };
+    let (kind, params) = plan.clusters.sc_rmax(params);
+    let mut learner = AnyLearner::new(kind, &spec, &params, None)?;
     learner.update();
     let mut out = TypeMapRun {
         layout: layout.to_owned(),
@@ -159,12 +189,13 @@ pub fn run(
         seed,
         eval_samples: Vec::new(),
         cells_seen: Vec::new(),
+        n_types: Vec::new(),
         ari: Vec::new(),
         agreement: Vec::new(),
         interior_cells: 0,
         interior_ari: Vec::new(),
         samples_to_map: None,
-        true_laws: None,
+        true_laws: TrueLawCheck::default(),
     };
     let interior: Vec<bool> = (0..nx * ny)
         .map(|c| {
@@ -204,6 +235,7 @@ pub fn run(
             let known: Vec<u32> = seen.iter().map(|&c| truth[c]).collect();
             out.eval_samples.push(taken);
             out.cells_seen.push(seen.len());
+            out.n_types.push(learner.n_types());
             out.ari.push(adjusted_rand_index(&learned, &known));
             out.agreement.push(one_to_one_agreement(&learned, &known));
             let inner: Vec<usize> = (0..seen.len()).filter(|&i| interior[seen[i]]).collect();
@@ -213,10 +245,12 @@ pub fn run(
             ));
         }
     }
-    if let OutcomeLikelihood::Gaussian(prior) = &likelihood {
+    // The check scores with the snake's prior whichever evidence the learner used.
+    if let OutcomeLikelihood::Gaussian(prior) = OutcomeLikelihood::snake() {
         let seen = seen_cells(&learner, nx * ny, headings);
-        let n_terrains = TerrainType::ALL.len();
-        out.true_laws = Some(true_law_check(&learner, prior, &truth, &seen, n_terrains));
+        let types = learner.types();
+        let learned: Vec<u32> = (0..nx * ny).map(|c| types[c * headings]).collect();
+        out.true_laws = true_law_check(&learner, &prior, (&truth, &learned), &seen);
     }
     let below: Vec<f64> = out.ari.iter().map(|a| -a).collect();
     out.samples_to_map = agents::experiment::settle(&out.eval_samples, &below, -0.8);
@@ -224,7 +258,7 @@ pub fn run(
 }
 
 /// The cells with at least one terrain relocation (wall contacts do not count).
-fn seen_cells(learner: &ScRmax, cells: usize, headings: usize) -> Vec<usize> {
+fn seen_cells(learner: &AnyLearner, cells: usize, headings: usize) -> Vec<usize> {
     let moments = learner.counts().moments();
     (0..cells)
         .filter(|&c| {

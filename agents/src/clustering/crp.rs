@@ -18,7 +18,7 @@
 //! - **Merge** of two types when the posterior of the merged partition is higher:
 //!   `Delta = ln G(n_k + n_l) - ln G(n_k) - ln G(n_l) - ln alpha + sum_a [ln DM(N_k + N_l) - ln DM(N_k) - ln DM(N_l)]`.
 //! - **Split** of a type into two (`split_merge.rs`): seeds by farthest-first
-//!   ([`super::farthest_first`]) among its
+//!   ([`super::farthest_first`]; on relocation means when scoring relocations) among its
 //!   well-sampled members, the other members allocated one by one to the better half, two
 //!   restricted reassignment sweeps, and the split kept when its `Delta` (the merge formula
 //!   with the sign reversed) is positive. Greedy single-state moves alone cannot split a
@@ -31,6 +31,7 @@
 
 use super::dirichlet_multinomial::ln_gamma;
 use super::farthest_first::state_total;
+use super::normal_wishart::NormalWishart;
 use super::pool::{Pool, StateCounts};
 use crate::model::{CountTable, RamSpec};
 use serde::{Deserialize, Serialize};
@@ -47,6 +48,11 @@ pub struct CrpConfig {
     pub concentration: f64,
     /// Dirichlet pseudo-count `beta` per outcome of every type-action law.
     pub prior_strength: f64,
+    /// When set, types are told apart by the displacement moments under this
+    /// Normal-Inverse-Wishart prior instead of by the outcome counts (the counts are still
+    /// pooled: they are what planning uses).
+    #[serde(default)]
+    pub relocation_prior: Option<NormalWishart>,
 }
 
 impl Default for CrpConfig {
@@ -56,6 +62,7 @@ impl Default for CrpConfig {
         CrpConfig {
             concentration: 1.0,
             prior_strength: 0.5,
+            relocation_prior: None,
         }
     }
 }
@@ -210,7 +217,6 @@ impl CrpClustering {
     /// The reassignment move of the module docs for one state. Returns whether it moved.
     pub(super) fn reassign(&mut self, counts: &CountTable, s: usize) -> bool {
         let h = self.spec.n_outcomes;
-        let beta = self.cfg.prior_strength;
         let x = StateCounts::of(counts, s);
         let before = self.assignment[s];
         let mut previous = None;
@@ -234,9 +240,9 @@ impl CrpClustering {
         let fresh = Pool::empty(&self.spec);
         let mut likelihood = Vec::with_capacity(kk + 1);
         for pool in &self.pools {
-            likelihood.push(pool.ln_predictive(&x, h, beta));
+            likelihood.push(pool.ln_predictive(&x, h, &self.cfg));
         }
-        likelihood.push(fresh.ln_predictive(&x, h, beta));
+        likelihood.push(fresh.ln_predictive(&x, h, &self.cfg));
         let score = |j: usize| {
             let prior = if j == kk {
                 self.cfg.concentration
@@ -278,10 +284,11 @@ impl CrpClustering {
     /// `K ln alpha + sum_k ln G(n_k) + sum_{k,a} ln DM(N_ka.)`.
     pub fn log_posterior(&self) -> f64 {
         let h = self.spec.n_outcomes;
-        let beta = self.cfg.prior_strength;
         self.pools
             .iter()
-            .map(|p| self.cfg.concentration.ln() + ln_gamma(p.size as f64) + p.ln_marginal(h, beta))
+            .map(|p| {
+                self.cfg.concentration.ln() + ln_gamma(p.size as f64) + p.ln_marginal(h, &self.cfg)
+            })
             .sum()
     }
 
@@ -357,16 +364,18 @@ mod tests {
         let (x0, x1) = (StateCounts::of(&counts, 0), StateCounts::of(&counts, 1));
         let mut pool = Pool::empty(&spec);
         pool.add(&x0, 3, 1.0);
-        let before = pool.ln_marginal(3, 0.5);
-        let got = pool.ln_predictive(&x1, 3, 0.5);
+        let cfg = CrpConfig::default();
+        let before = pool.ln_marginal(3, &cfg);
+        let got = pool.ln_predictive(&x1, 3, &cfg);
         pool.add(&x1, 3, 1.0);
-        assert!((got - (pool.ln_marginal(3, 0.5) - before)).abs() < 1e-10);
+        assert!((got - (pool.ln_marginal(3, &cfg) - before)).abs() < 1e-10);
         // One count of outcome 0 under action 0: (0.5 + 5) / (1.5 + 6).
         let one = StateCounts {
             entries: vec![(0, 0, 1.0)],
             visits: vec![(0, 1.0)],
+            moments: Vec::new(),
         };
-        let p = pool.ln_predictive(&one, 3, 0.5).exp();
+        let p = pool.ln_predictive(&one, 3, &cfg).exp();
         assert!((p - 5.5 / 7.5).abs() < 1e-12, "{p}");
     }
 }

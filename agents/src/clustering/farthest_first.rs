@@ -3,6 +3,7 @@
 //! seeds its split proposals with it ([`crate::clustering::CrpClustering`]).
 
 use crate::model::CountTable;
+use crate::model::Moments;
 use rand::Rng;
 
 /// The law of `(s, a)` smoothed by a pseudo-count `alpha` per outcome: `(n_sao + alpha) / (n_sa + H alpha)`.
@@ -41,6 +42,27 @@ pub fn law_distance(counts: &CountTable, s: usize, t: usize, alpha: f64) -> f64 
         })
         .sum();
     total / shared.len() as f64
+}
+
+/// The squared distance of two relocation means in units of `scale` (per component):
+/// `sum_i ((mean_a - mean_b)_i / scale_i)^2`; `None` unless both have weight.
+pub fn mean_gap(a: &Moments, b: &Moments, scale: &[f64; 3]) -> Option<f64> {
+    let (a, b) = (a.mean()?, b.mean()?);
+    Some((0..3).map(|i| ((a[i] - b[i]) / scale[i]).powi(2)).sum())
+}
+
+/// Distance of two states on their relocations: the mean [`mean_gap`] over the actions both
+/// have relocations for (0 when they share none).
+pub fn relocation_distance(counts: &CountTable, s: usize, t: usize, scale: &[f64; 3]) -> f64 {
+    let m = counts.moments();
+    let gaps: Vec<f64> = (0..counts.spec().n_actions)
+        .filter_map(|a| mean_gap(m.get(s, a), m.get(t, a), scale))
+        .collect();
+    if gaps.is_empty() {
+        0.0
+    } else {
+        gaps.iter().sum::<f64>() / gaps.len() as f64
+    }
 }
 
 /// `k` centres among `candidates`: the first is the candidate with the most data, each next

@@ -15,7 +15,8 @@ mod split_merge;
 pub use crp::{CrpClustering, CrpConfig, UNASSIGNED};
 pub use dirichlet_multinomial::{ln_gamma, ln_marginal};
 pub use farthest_first::{
-    farthest_first, farthest_first_by, law_distance, seeded_centres_by, smoothed_law, state_total,
+    farthest_first, farthest_first_by, law_distance, mean_gap, relocation_distance,
+    seeded_centres_by, smoothed_law, state_total,
 };
 pub use normal_wishart::{GaussianLaw, NormalWishart};
 pub use pool::StateCounts;

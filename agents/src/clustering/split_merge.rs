@@ -3,7 +3,7 @@
 
 use super::crp::CrpClustering;
 use super::dirichlet_multinomial::ln_gamma;
-use super::farthest_first::{farthest_first, state_total};
+use super::farthest_first::{farthest_first, farthest_first_by, relocation_distance, state_total};
 use super::pool::{Pool, StateCounts};
 use crate::model::CountTable;
 
@@ -11,12 +11,11 @@ impl CrpClustering {
     /// `ln p` of a split of a type into `a` and `b`, minus that of the whole `ab`.
     fn split_gain(&self, a: &Pool, b: &Pool, ab: &Pool) -> f64 {
         let h = self.spec.n_outcomes;
-        let beta = self.cfg.prior_strength;
         self.cfg.concentration.ln() + ln_gamma(a.size as f64) + ln_gamma(b.size as f64)
             - ln_gamma(ab.size as f64)
-            + a.ln_marginal(h, beta)
-            + b.ln_marginal(h, beta)
-            - ab.ln_marginal(h, beta)
+            + a.ln_marginal(h, &self.cfg)
+            + b.ln_marginal(h, &self.cfg)
+            - ab.ln_marginal(h, &self.cfg)
     }
 
     /// Merges, best pair first, every two types whose merge raises the posterior. Returns
@@ -96,7 +95,15 @@ impl CrpClustering {
             .copied()
             .filter(|&s| state_total(counts, s) >= 0.5 * most)
             .collect();
-        let seeds = farthest_first(counts, &candidates, 2, beta)?;
+        let seeds = match &self.cfg.relocation_prior {
+            None => farthest_first(counts, &candidates, 2, beta)?,
+            Some(prior) => farthest_first_by(
+                &candidates,
+                2,
+                |s| state_total(counts, s),
+                |s, t| relocation_distance(counts, s, t, &prior.scale),
+            )?,
+        };
         if seeds[0] == seeds[1] {
             return None;
         }
@@ -106,10 +113,14 @@ impl CrpClustering {
             .collect();
         let mut halves = [Pool::empty(&self.spec), Pool::empty(&self.spec)];
         let mut side = vec![false; members.len()];
+        // The two seeds first, one in each half, then the others by data, most first: a
+        // seed met late would find the other half already grown over everything.
+        let is_seed = |i: usize| members[i] == seeds[0] || members[i] == seeds[1];
         let mut order: Vec<usize> = (0..members.len()).collect();
         order.sort_by(|&i, &j| {
-            state_total(counts, members[j])
-                .total_cmp(&state_total(counts, members[i]))
+            is_seed(j)
+                .cmp(&is_seed(i))
+                .then(state_total(counts, members[j]).total_cmp(&state_total(counts, members[i])))
                 .then(i.cmp(&j))
         });
         let score = |pool: &Pool, x: &StateCounts| {
@@ -118,13 +129,18 @@ impl CrpClustering {
             } else {
                 pool.size as f64
             };
-            prior.ln() + pool.ln_predictive(x, h, beta)
+            prior.ln() + pool.ln_predictive(x, h, &self.cfg)
         };
         for &i in &order {
             let b = if members[i] == seeds[0] {
                 false
             } else if members[i] == seeds[1] {
                 true
+            } else if let Some(prior) = &self.cfg.relocation_prior {
+                // Relocations: the nearer seed. A half's predictive broadens as it grows, so
+                // scoring one by one would let the first half to grow take everything.
+                let d = |seed: usize| relocation_distance(counts, members[i], seed, &prior.scale);
+                d(seeds[1]) < d(seeds[0])
             } else {
                 score(&halves[1], &data[i]) > score(&halves[0], &data[i])
             };

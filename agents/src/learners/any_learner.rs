@@ -5,6 +5,7 @@
 //! or learning it ([`LearnerKind::ScRmaxAuto`]). A `--clusters auto|K` option parses into
 //! [`Clusters`], and [`Clusters::sc_rmax`] turns it into the kind and parameters to build.
 
+use crate::clustering::CrpConfig;
 use crate::learners::RamRmax;
 use crate::learners::Rmax;
 use crate::learners::{Exploration, ExplorationMode, Learner, UpdateStats};
@@ -74,7 +75,7 @@ pub struct LearnerParams {
     /// How the SC-Rmax learners explore (Rmax and the oracle are the standard algorithms and
     /// ignore it).
     pub exploration: ExplorationMode,
-    /// Which data tell SC-Rmax's types apart (told `K`; the CRP of `auto` scores counts).
+    /// Which data tell SC-Rmax's types apart (told `K` and `auto`).
     pub likelihood: OutcomeLikelihood,
     /// Planning stopping rule.
     pub vi: ValueIteration,
@@ -177,10 +178,18 @@ impl AnyLearner {
                 AnyLearner::Oracle(RamRmax::new(env, types.to_vec(), p.m, p.vi)?)
             }
             LearnerKind::ScRmaxAuto => {
+                let defaults = ScRmaxAutoConfig::new(p.m);
                 let cfg = ScRmaxAutoConfig {
                     vi: p.vi,
                     exploration: Exploration::new(p.exploration),
-                    ..ScRmaxAutoConfig::new(p.m)
+                    crp: CrpConfig {
+                        relocation_prior: match p.likelihood {
+                            OutcomeLikelihood::Categorical => None,
+                            OutcomeLikelihood::Gaussian(prior) => Some(prior),
+                        },
+                        ..defaults.crp
+                    },
+                    ..defaults
                 };
                 AnyLearner::ScRmaxAuto(Box::new(ScRmaxAuto::new(env, cfg)?))
             }

@@ -3,6 +3,15 @@
 //! state clustering"). Types are born when a state's data fits no existing type and die when
 //! their last state leaves.
 //!
+//! ## Sites
+//! The clustering's items are the sites of the environment ([`crate::model::Sites`]: a
+//! state on the grid, a cell on the snake), read from the counts folded per site and per
+//! (frame, action) ([`CountTable::fold_sites`]); a state plans with its site's type's law in
+//! its frame. On the snake the types are told apart by the displacement moments under the
+//! Normal-Inverse-Wishart prior (`CrpConfig::relocation_prior`), in place of the
+//! Dirichlet-multinomial; the pooled counts remain the planning law. Below, "state" reads
+//! "site" for everything the clustering does.
+//!
 //! ## Each update
 //! 1. Re-pool every type from the counts under the current assignment (`O(S A H)`).
 //! 2. Reassign the states whose counts changed since the last update (greedy MAP move).
@@ -46,6 +55,7 @@ use crate::learners::{TypeEvidence, UpdateStats};
 use crate::model::CountTable;
 use crate::model::EnvSpec;
 use crate::model::RamError;
+use crate::model::Sites;
 use crate::model::Transition;
 use crate::planning::Planner;
 use crate::planning::ValueIteration;
@@ -91,8 +101,11 @@ impl ScRmaxAutoConfig {
 pub struct ScRmaxAuto {
     cfg: ScRmaxAutoConfig,
     counts: CountTable,
+    /// Which states share a type, and their frames.
+    sites: Sites,
+    /// The clustering of the sites.
     clustering: CrpClustering,
-    /// States whose counts changed since the last update.
+    /// Sites whose counts changed since the last update.
     changed: Vec<bool>,
     /// `P(o | s, a)`, `c_sa`, `b_sa` and the held identifications.
     tables: PlanningTables,
@@ -115,12 +128,19 @@ impl ScRmaxAuto {
                 "SC-Rmax (auto K) needs alpha > 0, beta > 0, a finite m, 0 <= tau <= 1 and positive periods (got {cfg:?})"
             )));
         }
+        if let Some(prior) = &cfg.crp.relocation_prior {
+            prior.validate().map_err(RamError::InvalidModel)?;
+        }
         let spec = *env.ram.spec();
+        let sites = env.sites.clone();
+        let counts = CountTable::new(spec);
+        let site_spec = *counts.fold_sites(&sites)?.spec();
         Ok(ScRmaxAuto {
             cfg,
-            counts: CountTable::new(spec),
-            clustering: CrpClustering::new(spec, cfg.crp),
-            changed: vec![false; spec.n_states],
+            counts,
+            clustering: CrpClustering::new(site_spec, cfg.crp),
+            changed: vec![false; sites.n_sites()],
+            sites,
             tables: PlanningTables::new(spec),
             updates: 0,
             planner: Planner::new(env, cfg.vi),
@@ -139,36 +159,49 @@ impl ScRmaxAuto {
 
     /// Steps 1-4 of the module docs; returns the number of reassignment passes run.
     fn recluster(&mut self) -> usize {
-        self.clustering.repool(&self.counts);
+        let folded;
+        let counts = if self.sites.is_per_state() {
+            &self.counts
+        } else {
+            folded = self
+                .counts
+                .fold_sites(&self.sites)
+                .expect("the sites were built for these counts");
+            &folded
+        };
+        self.clustering.repool(counts);
         let changed: Vec<usize> = (0..self.changed.len())
-            .filter(|&s| self.changed[s])
+            .filter(|&g| self.changed[g])
             .collect();
         self.changed.fill(false);
-        self.clustering.sweep(&self.counts, &changed);
+        self.clustering.sweep(counts, &changed);
         let mut passes = 1;
         let mut full = self.updates.is_multiple_of(self.cfg.full_sweep_every);
         if self.updates.is_multiple_of(self.cfg.split_merge_every) {
-            let moves = self.clustering.merge_pass() + self.clustering.split_pass(&self.counts);
+            let moves = self.clustering.merge_pass() + self.clustering.split_pass(counts);
             full |= moves > 0;
         }
         if full {
-            self.clustering.full_sweep(&self.counts);
+            self.clustering.full_sweep(counts);
             passes += 1;
         }
         passes
     }
 
-    /// Step 5: `P(o | s, a)`, `c_sa` and `b_sa` for every pair, from the clustering as it is now.
+    /// Step 5: `P(o | s, a)`, `c_sa` and `b_sa` for every pair, from the clustering as it
+    /// is now: state `s` reads its site's type in its frame, columns `f(s) A + a`.
     fn refresh_model(&mut self) {
         let spec = *self.counts.spec();
         let (na, h) = (spec.n_actions, spec.n_outcomes);
-        let mut prior = vec![0.0; na * h];
+        // Per (frame, action): `F A` columns of the site clustering.
+        let fa = self.sites.n_frames() * na;
+        let mut prior = vec![0.0; fa * h];
         for (a, row) in prior.chunks_mut(h).enumerate() {
             self.clustering.prior_law(a, row);
         }
-        let mut laws = vec![0.0; self.clustering.n_types() * na * h];
+        let mut laws = vec![0.0; self.clustering.n_types() * fa * h];
         for (ka, row) in laws.chunks_mut(h).enumerate() {
-            self.clustering.type_law(ka / na, ka % na, row);
+            self.clustering.type_law(ka / fa, ka % fa, row);
         }
         let rule = self.cfg.exploration.rule(
             self.cfg.membership_threshold,
@@ -176,10 +209,12 @@ impl ScRmaxAuto {
             self.planner.backup.r_max(),
         );
         let mut type_visits = vec![0.0; na];
-        for (s, &z) in self.clustering.assignment().iter().enumerate() {
+        for s in 0..spec.n_states {
+            let (g, f) = (self.sites.site(s), self.sites.frame(s));
+            let z = self.clustering.assignment()[g];
             let p = self.tables.laws_mut(s);
             let evidence = if z == UNASSIGNED {
-                p.copy_from_slice(&prior);
+                p.copy_from_slice(&prior[f * na * h..(f + 1) * na * h]);
                 type_visits.fill(0.0);
                 TypeEvidence {
                     confidence: 0.0,
@@ -188,22 +223,23 @@ impl ScRmaxAuto {
                 }
             } else {
                 let k = z as usize;
-                p.copy_from_slice(&laws[k * na * h..(k + 1) * na * h]);
+                let i = (k * fa + f * na) * h;
+                p.copy_from_slice(&laws[i..i + na * h]);
                 for (a, v) in type_visits.iter_mut().enumerate() {
-                    *v = self.clustering.type_visits(k, a);
+                    *v = self.clustering.type_visits(k, f * na + a);
                 }
-                self.evidence(s)
+                self.evidence(g)
             };
             self.tables
                 .judge_state(&rule, s, &evidence, z, &self.counts, &type_visits);
         }
     }
 
-    /// What the learner knows about state `s`'s type (module docs): in `rmax-state` the
+    /// What the learner knows about site `g`'s type (module docs): in `rmax-state` the
     /// confidence is the posterior of its type against every option, in `model-bonus`
     /// against the existing types.
-    fn evidence(&self, s: usize) -> TypeEvidence {
-        let (conf, novelty) = (self.clustering.confidence(s), self.clustering.novelty(s));
+    fn evidence(&self, g: usize) -> TypeEvidence {
+        let (conf, novelty) = (self.clustering.confidence(g), self.clustering.novelty(g));
         let confidence = match self.cfg.exploration.mode {
             ExplorationMode::RmaxState => conf,
             ExplorationMode::ModelBonus if novelty < 1.0 => (conf / (1.0 - novelty)).min(1.0),
@@ -220,7 +256,7 @@ impl ScRmaxAuto {
         let per_state = counts.spec().n_actions * counts.spec().n_outcomes;
         for (s, row) in counts.as_slice().chunks(per_state).enumerate() {
             if row.iter().any(|&c| c > 0.0) {
-                self.changed[s] = true;
+                self.changed[self.sites.site(s)] = true;
             }
         }
     }
@@ -233,7 +269,7 @@ impl Learner for ScRmaxAuto {
 
     fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
         self.counts.observe(t, weight)?;
-        self.changed[t.state as usize] = true;
+        self.changed[self.sites.site(t.state as usize)] = true;
         Ok(())
     }
 
@@ -275,10 +311,12 @@ impl Learner for ScRmaxAuto {
     fn types(&self) -> Vec<u32> {
         let sizes = self.clustering.sizes();
         let largest = (0..sizes.len()).fold(0, |b, k| if sizes[k] > sizes[b] { k } else { b });
-        self.clustering
-            .assignment()
-            .iter()
-            .map(|&z| if z == UNASSIGNED { largest as u32 } else { z })
+        let assignment = self.clustering.assignment();
+        (0..self.counts.spec().n_states)
+            .map(|s| match assignment[self.sites.site(s)] {
+                UNASSIGNED => largest as u32,
+                z => z,
+            })
             .collect()
     }
 

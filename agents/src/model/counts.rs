@@ -8,6 +8,7 @@
 use crate::model::MomentTable;
 use crate::model::RamError;
 use crate::model::RamSpec;
+use crate::model::Sites;
 use crate::model::Transition;
 use serde::{Deserialize, Serialize};
 
@@ -131,6 +132,38 @@ impl CountTable {
         Ok(())
     }
 
+    /// The table of the sites: one row per site, one column per (frame, action) `f A + a`,
+    /// each the sum over the site's states in that frame. What a clustering of sites reads
+    /// ([`Sites`]); with one site per state and one frame it equals this table.
+    pub fn fold_sites(&self, sites: &Sites) -> Result<CountTable, RamError> {
+        if sites.n_states() != self.spec.n_states {
+            return Err(RamError::ShapeMismatch {
+                expected: format!("{} states", self.spec.n_states),
+                got: format!("sites for {} states", sites.n_states()),
+            });
+        }
+        let (na, h) = (self.spec.n_actions, self.spec.n_outcomes);
+        let spec = RamSpec {
+            n_states: sites.n_sites(),
+            n_actions: sites.n_frames() * na,
+            n_outcomes: h,
+        };
+        let mut out = CountTable::new(spec);
+        for s in 0..self.spec.n_states {
+            let (g, f) = (sites.site(s), sites.frame(s));
+            for a in 0..na {
+                let i = spec.sao(g, f * na + a, 0);
+                for (o, c) in out.n[i..i + h].iter_mut().zip(self.row(s, a)) {
+                    *o += c;
+                }
+                out.moments
+                    .add_to(g, f * na + a, self.moments.get(s, a), 1.0);
+            }
+        }
+        out.total = self.total;
+        Ok(out)
+    }
+
     /// The weighted merge `sum_src w_src n_src` of several same-shaped tables.
     pub fn merge_weighted(spec: RamSpec, sources: &[(&CountTable, f64)]) -> Result<Self, RamError> {
         let mut out = CountTable::new(spec);
@@ -153,4 +186,42 @@ pub fn check_weight(weight: f64) -> Result<(), RamError> {
         return Err(RamError::NegativeWeight(weight));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Displacement;
+
+    #[test]
+    fn folding_sums_each_sites_states_per_frame_and_keeps_a_per_state_table() {
+        let spec = RamSpec {
+            n_states: 4,
+            n_actions: 2,
+            n_outcomes: 3,
+        };
+        let mut t = CountTable::new(spec);
+        let d = Displacement {
+            forward_m: 0.2,
+            ..Default::default()
+        };
+        for (s, a, o) in [(0, 1, 2), (1, 1, 2), (2, 0, 0), (3, 1, 1), (3, 1, 1)] {
+            let tr = Transition {
+                displacement: Some(d),
+                ..Transition::discrete(s, a, o, 0.0)
+            };
+            t.observe(&tr, 1.0).unwrap();
+        }
+        assert_eq!(t.fold_sites(&Sites::per_state(4)).unwrap(), t);
+        // Sites {0, 1} and {2, 3}; states 0 and 2 in frame 0, 1 and 3 in frame 1.
+        let sites = Sites::new(vec![0, 0, 1, 1], vec![0, 1, 0, 1]).unwrap();
+        let f = t.fold_sites(&sites).unwrap();
+        assert_eq!(f.spec().n_actions, 4);
+        assert_eq!(f.row(0, 1), &[0.0, 0.0, 1.0]); // state 0, frame 0, action 1
+        assert_eq!(f.row(0, 3), &[0.0, 0.0, 1.0]); // state 1, frame 1, action 1
+        assert_eq!(f.row(1, 3), &[0.0, 2.0, 0.0]); // state 3, frame 1, action 1
+        assert_eq!(f.moments().get(1, 3).weight, 2.0);
+        assert_eq!(f.total(), t.total());
+        assert!(t.fold_sites(&Sites::per_state(3)).is_err());
+    }
 }

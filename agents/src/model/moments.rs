@@ -126,6 +126,11 @@ impl MomentTable {
         self.m[s * self.n_actions + a].add(x, w);
     }
 
+    /// Adds `w m` to the moments of `(s, a)` (indices checked by the caller).
+    pub fn add_to(&mut self, s: usize, a: usize, m: &Moments, w: f64) {
+        self.m[s * self.n_actions + a].add_weighted(m, w);
+    }
+
     /// `self <- self + w other` (same shape, checked by the caller).
     pub fn add_weighted(&mut self, other: &MomentTable, w: f64) {
         for (a, b) in self.m.iter_mut().zip(&other.m) {

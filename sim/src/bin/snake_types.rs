@@ -7,7 +7,7 @@
 //! ```
 
 use agents::experiment::{bootstrap_ci, mean, median, resampled_mean};
-use agents::learners::OutcomeLikelihood;
+use agents::learners::{Clusters, OutcomeLikelihood};
 use clap::{Parser, ValueEnum};
 use serde::Serialize;
 use sim::config::SimConfig;
@@ -31,7 +31,7 @@ enum Evidence {
 #[command(
     about = "Score the terrain map SC-Rmax learns on the physics snake MDP",
     long_about = "Score the terrain map SC-Rmax learns on the physics snake MDP.\n\n\
-        SC-Rmax told K acts on its own greedy policy with --snakes snakes in one Rapier world, \
+        SC-Rmax (told K, or auto) acts on its own greedy policy with --snakes snakes in one Rapier world, \
         updating after every round. Every --eval-every transitions the learned cell map (one \
         latent type per cell, shared by its four headings) is scored against the terrain over \
         the cells with a terrain relocation: adjusted Rand index and one-to-one agreement. It \
@@ -56,9 +56,9 @@ struct Args {
     /// Score every this many transitions.
     #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u64).range(1..))]
     eval_every: u64,
-    /// SC-Rmax's number of types.
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=16))]
-    types: u64,
+    /// SC-Rmax's number of types: a number K (told), or `auto` (learned, the CRP mixture).
+    #[arg(long, default_value = "4")]
+    clusters: Clusters,
     /// Known-ness threshold m (the learner's default).
     #[arg(long, default_value_t = 10.0)]
     m: f64,
@@ -117,11 +117,14 @@ fn summarise(runs: &[TypeMapRun]) -> Vec<Cell> {
             let ari = last(|r| *r.ari.last().unwrap_or(&0.0));
             let agreement = last(|r| *r.agreement.last().unwrap_or(&0.0));
             let seen = last(|r| *r.cells_seen.last().unwrap_or(&0) as f64);
-            let mut reached: Vec<f64> = group
+            // Censored runs count as never reaching it, so the median is finite only when
+            // most runs reached it.
+            let to_map: Vec<f64> = group
                 .iter()
-                .filter_map(|r| r.samples_to_map.map(|s| s as f64))
+                .map(|r| r.samples_to_map.map_or(f64::INFINITY, |s| s as f64))
                 .collect();
-            reached.sort_by(f64::total_cmp);
+            let censored = to_map.iter().filter(|s| s.is_infinite()).count();
+            let to_map_median = median(&to_map);
             Cell {
                 seeds: group.len(),
                 final_ari_mean: mean(&ari),
@@ -133,10 +136,8 @@ fn summarise(runs: &[TypeMapRun]) -> Vec<Cell> {
                     resampled_mean(&agreement, i)
                 }),
                 cells_seen_mean: mean(&seen),
-                // With censored runs the median counts them as never reaching it.
-                samples_to_map_median: (reached.len() * 2 > group.len())
-                    .then(|| reached[(group.len() - 1) / 2]),
-                censored: group.len() - reached.len(),
+                samples_to_map_median: to_map_median.is_finite().then_some(to_map_median),
+                censored,
                 layout,
                 evidence,
             }
@@ -153,7 +154,7 @@ fn main() -> anyhow::Result<()> {
         samples: args.samples as usize,
         snakes: args.snakes as usize,
         eval_every: args.eval_every as usize,
-        n_types: args.types as usize,
+        clusters: args.clusters,
         m: args.m,
     };
     let evidence: Vec<OutcomeLikelihood> = match args.evidence {
@@ -182,19 +183,20 @@ fn main() -> anyhow::Result<()> {
                 let r = run(c, name, &plan, *l, *seed);
                 if let Ok(r) = &r {
                     eprintln!(
-                        "{} {} seed {}: ARI {:.2}, agreement {:.2} over {} cells; interior ARI {:.2} over {} cells{}",
+                        "{} {} seed {}: {} types, ARI {:.2}, agreement {:.2} over {} cells; interior ARI {:.2} over {} cells; \
+                         true laws classify {:.2} of the cells; log-likelihood of the true partition {:.0}, of the learner's {:.0}",
                         r.layout,
                         r.likelihood,
                         r.seed,
+                        r.n_types.last().unwrap_or(&0),
                         r.ari.last().unwrap_or(&0.0),
                         r.agreement.last().unwrap_or(&0.0),
                         r.cells_seen.last().unwrap_or(&0),
                         r.interior_ari.last().unwrap_or(&0.0),
                         r.interior_cells,
-                        r.true_laws.map_or(String::new(), |t| format!(
-                            "; true laws classify {:.2} of the cells, log-likelihood {:.0} (learner {:.0})",
-                            t.agreement, t.log_likelihood, t.learner_log_likelihood
-                        ))
+                        r.true_laws.agreement,
+                        r.true_laws.log_likelihood,
+                        r.true_laws.learner_log_likelihood
                     );
                 }
                 results.lock().expect("no panics").push((i, r));

@@ -3,7 +3,7 @@
 //! [`super`].
 
 use super::{OutcomeLikelihood, ScRmax};
-use crate::clustering::ln_marginal;
+use crate::clustering::{ln_marginal, mean_gap};
 use crate::learners::TypeEvidence;
 use crate::model::Moments;
 
@@ -293,12 +293,10 @@ impl ScRmax {
                         .sum::<f64>()
                 }
                 OutcomeLikelihood::Gaussian(prior) => {
-                    let (Some(a), Some(b)) = (mg[fa].mean(), mh[fa].mean()) else {
+                    let Some(gap) = mean_gap(&mg[fa], &mh[fa], &prior.scale) else {
                         continue;
                     };
-                    (0..3)
-                        .map(|i| ((a[i] - b[i]) / prior.scale[i]).powi(2))
-                        .sum()
+                    gap
                 }
             };
             total += d;
