@@ -257,7 +257,9 @@ pub fn run(
     Ok(out)
 }
 
-/// The cells with at least one terrain relocation (wall contacts do not count).
+/// The cells with at least one terrain relocation (wall contacts do not count). This reads
+/// the moments, not the counts that the learners' visited sites use: a cell seen only
+/// against the wall has counts but no relocation, and its type is not scored.
 fn seen_cells(learner: &AnyLearner, cells: usize, headings: usize) -> Vec<usize> {
     let moments = learner.counts().moments();
     (0..cells)

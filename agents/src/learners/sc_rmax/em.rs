@@ -3,9 +3,9 @@
 //! [`super`].
 
 use super::{OutcomeLikelihood, ScRmax};
-use crate::clustering::{ln_marginal, mean_gap};
+use crate::clustering::{law_distance, ln_marginal, relocation_distance, state_total};
 use crate::learners::TypeEvidence;
-use crate::model::Moments;
+use crate::model::{CountTable, Moments};
 
 impl ScRmax {
     /// Runs EM sweeps with damping `eta` until the log-likelihood gains less than `tol`
@@ -30,38 +30,10 @@ impl ScRmax {
 
     /// The total count of site `g` (over its states).
     pub(super) fn site_total(&self, g: usize) -> f64 {
-        let per_state = self.counts.spec().n_actions * self.counts.spec().n_outcomes;
         self.members[g]
             .iter()
-            .map(|&s| {
-                let s = s as usize;
-                self.counts.as_slice()[s * per_state..(s + 1) * per_state]
-                    .iter()
-                    .sum::<f64>()
-            })
+            .map(|&s| state_total(&self.counts, s as usize))
             .sum()
-    }
-
-    /// The pooled data of `sites` per frame and action: outcome counts (`F x A x H`) and
-    /// displacement moments (`F x A`).
-    fn pooled_stats(&self, sites: impl Iterator<Item = usize>) -> (Vec<f64>, Vec<Moments>) {
-        let spec = *self.counts.spec();
-        let (nf, na, h) = (self.sites.n_frames(), spec.n_actions, spec.n_outcomes);
-        let mut rows = vec![0.0; nf * na * h];
-        let mut moments = vec![Moments::default(); nf * na];
-        for g in sites {
-            for &s in &self.members[g] {
-                let (s, f) = (s as usize, self.sites.frame(s as usize));
-                for a in 0..na {
-                    rows[(f * na + a) * h..(f * na + a + 1) * h]
-                        .iter_mut()
-                        .zip(self.counts.row(s, a))
-                        .for_each(|(r, c)| *r += c);
-                    moments[f * na + a].add_weighted(self.counts.moments().get(s, a), 1.0);
-                }
-            }
-        }
-        (rows, moments)
     }
 
     /// `ll_sk` of every type for state `s` (module docs): its data's log-likelihood under
@@ -226,86 +198,58 @@ impl ScRmax {
         }
     }
 
-    /// Replaces the laws by those of single sites (`centres[k]` for type `k`): the
-    /// categorical law smoothed by `alpha0`, the Gaussian the posterior mode of its moments;
-    /// a frame and action a centre has no data for takes the law pooled over every visited
-    /// site. Used to seed a restart ([`ScRmax::restart`]).
-    pub(super) fn seed_laws(&mut self, centres: &[usize]) {
-        let spec = *self.counts.spec();
-        let (nf, na, h) = (self.sites.n_frames(), spec.n_actions, spec.n_outcomes);
-        let alpha = self.cfg.alpha0;
-        let visited: Vec<usize> = (0..self.sites.n_sites())
-            .filter(|&g| self.site_total(g) > 0.0)
-            .collect();
-        let (all_rows, all_moments) = self.pooled_stats(visited.iter().copied());
-        let smooth = |row: &[f64]| -> Vec<f64> {
-            let z: f64 = row.iter().sum::<f64>() + alpha * h as f64;
-            row.iter().map(|c| (c + alpha) / z).collect()
+    /// Replaces the laws by those of single sites (`centres[k]` for type `k`), read from
+    /// the counts folded per site (`folded`, [`CountTable::fold_sites`]): the categorical
+    /// law smoothed by `alpha0`, the Gaussian the posterior mode of its moments; a frame and
+    /// action a centre has no data for takes the law pooled over every site. Used to seed a
+    /// restart ([`ScRmax::restart`]).
+    pub(super) fn seed_laws(&mut self, folded: &CountTable, centres: &[usize]) {
+        let fa_count = folded.spec().n_actions;
+        let pooled = |fa: usize| -> (Vec<f64>, Moments) {
+            let mut row = vec![0.0; folded.spec().n_outcomes];
+            let mut moments = Moments::default();
+            for g in 0..folded.spec().n_states {
+                row.iter_mut()
+                    .zip(folded.row(g, fa))
+                    .for_each(|(r, c)| *r += c);
+                moments.add_weighted(folded.moments().get(g, fa), 1.0);
+            }
+            (row, moments)
         };
+        let all: Vec<(Vec<f64>, Moments)> = (0..fa_count).map(pooled).collect();
+        let smooth = |row: &[f64]| -> Vec<f64> {
+            let z: f64 = row.iter().sum::<f64>() + self.cfg.alpha0 * row.len() as f64;
+            row.iter().map(|c| (c + self.cfg.alpha0) / z).collect()
+        };
+        let h = folded.spec().n_outcomes;
+        let mut theta = std::mem::take(&mut self.theta);
         for (k, &c) in centres.iter().enumerate() {
-            let (rows, moments) = self.pooled_stats(std::iter::once(c));
-            for fa in 0..nf * na {
-                let row = &rows[fa * h..(fa + 1) * h];
-                let seen = row.iter().any(|&r| r > 0.0);
-                let law = smooth(if seen {
+            for (fa, (all_row, all_moments)) in all.iter().enumerate() {
+                let row = folded.row(c, fa);
+                let seen = folded.visits(c, fa) > 0.0;
+                let i = k * fa_count + fa;
+                theta[i * h..(i + 1) * h].copy_from_slice(&smooth(if seen {
                     row
                 } else {
-                    &all_rows[fa * h..(fa + 1) * h]
-                });
-                let i = k * nf * na + fa;
-                self.theta[i * h..(i + 1) * h].copy_from_slice(&law);
+                    all_row
+                }));
                 if let OutcomeLikelihood::Gaussian(prior) = &self.cfg.likelihood {
-                    let m = if moments[fa].weight > 0.0 {
-                        &moments[fa]
-                    } else {
-                        &all_moments[fa]
-                    };
-                    self.gauss[i] = prior.map_law(m);
+                    let m = folded.moments().get(c, fa);
+                    self.gauss[i] = prior.map_law(if m.weight > 0.0 { m } else { all_moments });
                 }
             }
         }
+        self.theta = theta;
     }
 
-    /// The dissimilarity of sites `g` and `h` for farthest-first seeding: the mean over the
-    /// frames and actions both have data for of the L1 distance of their smoothed laws
-    /// (categorical) or the squared distance of their mean relocations in units of the
-    /// prior's spread (gaussian); 0 when they share none.
-    pub(super) fn site_distance(&self, g: usize, h: usize) -> f64 {
-        let spec = *self.counts.spec();
-        let (nf, na, no) = (self.sites.n_frames(), spec.n_actions, spec.n_outcomes);
-        let (rg, mg) = self.pooled_stats(std::iter::once(g));
-        let (rh, mh) = self.pooled_stats(std::iter::once(h));
-        let alpha = self.cfg.alpha0;
-        let mut total = 0.0;
-        let mut shared = 0usize;
-        for fa in 0..nf * na {
-            let d = match &self.cfg.likelihood {
-                OutcomeLikelihood::Categorical => {
-                    let (a, b) = (&rg[fa * no..(fa + 1) * no], &rh[fa * no..(fa + 1) * no]);
-                    let (za, zb) = (a.iter().sum::<f64>(), b.iter().sum::<f64>());
-                    if za == 0.0 || zb == 0.0 {
-                        continue;
-                    }
-                    let (za, zb) = (za + alpha * no as f64, zb + alpha * no as f64);
-                    a.iter()
-                        .zip(b)
-                        .map(|(x, y)| ((x + alpha) / za - (y + alpha) / zb).abs())
-                        .sum::<f64>()
-                }
-                OutcomeLikelihood::Gaussian(prior) => {
-                    let Some(gap) = mean_gap(&mg[fa], &mh[fa], &prior.scale) else {
-                        continue;
-                    };
-                    gap
-                }
-            };
-            total += d;
-            shared += 1;
-        }
-        if shared == 0 {
-            0.0
-        } else {
-            total / shared as f64
+    /// The dissimilarity of sites `g` and `h` for seeding a restart, on the counts folded per
+    /// site: [`law_distance`] of their smoothed laws (categorical) or [`relocation_distance`]
+    /// of their mean relocations in units of the prior's spread (gaussian), each the mean
+    /// over the frames and actions both have data for.
+    pub(super) fn site_distance(&self, folded: &CountTable, g: usize, h: usize) -> f64 {
+        match &self.cfg.likelihood {
+            OutcomeLikelihood::Categorical => law_distance(folded, g, h, self.cfg.alpha0),
+            OutcomeLikelihood::Gaussian(prior) => relocation_distance(folded, g, h, &prior.scale),
         }
     }
 }

@@ -2,7 +2,8 @@
 //! explains the counts better, with the types renamed to keep their labels.
 
 use super::ScRmax;
-use crate::clustering::{farthest_first_by, seeded_centres_by};
+use crate::clustering::{farthest_first_by, seeded_centres_by, state_total};
+use crate::model::CountTable;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -14,7 +15,10 @@ impl ScRmax {
     /// from a stream of `(seed, updates)`, and adopts the best of all.
     pub fn restart(&mut self) -> usize {
         const SWEEPS: usize = 100;
-        let Some((candidates, first)) = self.farthest_first() else {
+        let Ok(folded) = self.counts.fold_sites(&self.sites) else {
+            return 0;
+        };
+        let Some((candidates, first)) = self.farthest_first(&folded) else {
             return 0;
         };
         let mut rng =
@@ -28,7 +32,7 @@ impl ScRmax {
                 match seeded_centres_by(
                     &candidates,
                     self.cfg.n_types,
-                    |g, h| self.site_distance(g, h),
+                    |g, h| self.site_distance(&folded, g, h),
                     &mut rng,
                 ) {
                     Some(c) => c,
@@ -36,7 +40,7 @@ impl ScRmax {
                 }
             };
             let mut fresh = self.clone();
-            fresh.seed_laws(&centres);
+            fresh.seed_laws(&folded, &centres);
             fresh.pi.fill(1.0 / self.cfg.n_types as f64);
             used += fresh.fit(1.0, SWEEPS, 1e-6);
             if best
@@ -112,15 +116,17 @@ impl ScRmax {
 
     /// Farthest-first initial centres among the sites with at least `restart_min_samples`
     /// samples, or every visited site when fewer than `K` have that many
-    /// ([`ScRmax::site_distance`]), with the candidates. `None` with fewer than `K` visited sites.
-    fn farthest_first(&self) -> Option<(Vec<usize>, Vec<usize>)> {
+    /// ([`ScRmax::site_distance`] on `folded`, the counts folded per site), with the
+    /// candidates. `None` with fewer than `K` visited sites.
+    fn farthest_first(&self, folded: &CountTable) -> Option<(Vec<usize>, Vec<usize>)> {
+        let total = |g: usize| state_total(folded, g);
         let visited: Vec<usize> = (0..self.sites.n_sites())
-            .filter(|&g| self.site_total(g) > 0.0)
+            .filter(|&g| total(g) > 0.0)
             .collect();
         let seasoned: Vec<usize> = visited
             .iter()
             .copied()
-            .filter(|&g| self.site_total(g) >= self.cfg.restart_min_samples)
+            .filter(|&g| total(g) >= self.cfg.restart_min_samples)
             .collect();
         let k = self.cfg.n_types;
         let candidates = if seasoned.len() >= k {
@@ -128,12 +134,9 @@ impl ScRmax {
         } else {
             &visited
         };
-        let centres = farthest_first_by(
-            candidates,
-            k,
-            |g| self.site_total(g),
-            |g, h| self.site_distance(g, h),
-        )?;
+        let centres = farthest_first_by(candidates, k, total, |g, h| {
+            self.site_distance(folded, g, h)
+        })?;
         Some((candidates.clone(), centres))
     }
 }
