@@ -1,14 +1,19 @@
 //! Sim-to-real: pretrain on the sim, fine-tune on virtual-robot data with the learner's
 //! sim-prior rule (`agents::model::SimToReal`), and compare both models with the virtual
-//! robot's true outcome laws T_k(a) (estimated from many held-out samples), by L1 error per
-//! terrain type k and action a.
+//! robot's true laws of each terrain type k and action a (estimated from many held-out
+//! samples), reported per type: the L1 error of the outcome law T_k(a), and the error of the
+//! mean continuous relocation (forward, lateral, turn) that the transitions carry, in units
+//! of the snake prior's spreads (2 cm, 2 cm, 0.05 rad; `OutcomeLikelihood::snake`), which is
+//! what the snake's SC-Rmax clusters on.
 //!
 //! Every sample is one held primitive from a snake on a uniform terrain of type k, so the
 //! outcome law of (k, a) is measured without the clustering problem (which SC-Rmax solves
 //! separately); the arena is 9x9 cells with the border cells as goals and the start in the
 //! centre, so no relocation is ever clamped by a wall.
 
+use agents::clustering::mean_gap;
 use agents::envs::snake::N_OUTCOMES;
+use agents::learners::OutcomeLikelihood;
 use agents::model::SimToReal;
 use agents::model::{CountTable, RamSpec, Transition};
 use robot_bridge::hardware::RealityGap;
@@ -58,7 +63,7 @@ fn sample(cfg: &SimConfig, seed: u64, samples: usize) -> CountTable {
                 action: a,
                 outcome: step.transition.outcome,
                 reward: 0.0,
-                displacement: None,
+                displacement: step.transition.displacement,
             };
             table.observe(&t, 1.0).unwrap();
         }
@@ -73,6 +78,33 @@ fn law(t: &CountTable, k: usize, a: usize) -> Vec<f64> {
 
 fn l1(p: &[f64], q: &[f64]) -> f64 {
     p.iter().zip(q).map(|(a, b)| (a - b).abs()).sum()
+}
+
+/// The distance of two tables' mean relocations of `(k, a)` in prior spreads.
+fn relocation_error(t: &CountTable, truth: &CountTable, k: usize, a: usize) -> f64 {
+    let OutcomeLikelihood::Gaussian(prior) = OutcomeLikelihood::snake() else {
+        unreachable!("the snake's likelihood is Gaussian")
+    };
+    let (m, m_true) = (t.moments().get(k, a), truth.moments().get(k, a));
+    mean_gap(m, m_true, &prior.scale)
+        .expect("every (type, action) has relocations")
+        .sqrt()
+}
+
+/// Sums of one error over a type's actions: sim-only, fine-tuned, and pairs improved.
+#[derive(Default)]
+struct TypeErrors {
+    sim: f64,
+    tuned: f64,
+    better: usize,
+}
+
+impl TypeErrors {
+    fn add(&mut self, e_sim: f64, e_tuned: f64) {
+        self.sim += e_sim;
+        self.tuned += e_tuned;
+        self.better += (e_tuned < e_sim) as usize;
+    }
 }
 
 #[test]
@@ -91,30 +123,58 @@ fn fine_tuning_on_the_virtual_robot_moves_the_model_toward_its_true_laws() {
     };
     let tuned = rule.merge(&sim, &real).unwrap();
     let n_actions = sim_cfg.mdp.primitives.len();
-    let (mut sum_sim, mut sum_tuned, mut better) = (0.0, 0.0, 0);
-    println!("type action  L1(sim-only)  L1(fine-tuned)");
+    let mut outcome = Vec::new();
+    let mut relocation = Vec::new();
     for k in 0..N_TYPES {
+        let (mut o, mut r) = (TypeErrors::default(), TypeErrors::default());
         for a in 0..n_actions {
             let t = law(&truth, k, a);
-            let e_sim = l1(&law(&sim, k, a), &t);
-            let e_tuned = l1(&law(&tuned, k, a), &t);
-            println!("{:?} {a}  {e_sim:.3}  {e_tuned:.3}", TerrainType::ALL[k]);
-            sum_sim += e_sim;
-            sum_tuned += e_tuned;
-            better += (e_tuned < e_sim) as usize;
+            o.add(l1(&law(&sim, k, a), &t), l1(&law(&tuned, k, a), &t));
+            r.add(
+                relocation_error(&sim, &truth, k, a),
+                relocation_error(&tuned, &truth, k, a),
+            );
         }
+        outcome.push(o);
+        relocation.push(r);
+    }
+    let per_type = n_actions as f64;
+    println!("type      L1 outcome law: sim-only  fine-tuned | mean relocation (prior spreads): sim-only  fine-tuned");
+    for k in 0..N_TYPES {
+        let (o, r) = (&outcome[k], &relocation[k]);
+        println!(
+            "{:<9} {:>9.3} {:>11.3} | {:>9.2} {:>11.2}",
+            format!("{:?}", TerrainType::ALL[k]),
+            o.sim / per_type,
+            o.tuned / per_type,
+            r.sim / per_type,
+            r.tuned / per_type
+        );
     }
     let pairs = (N_TYPES * n_actions) as f64;
-    let (mean_sim, mean_tuned) = (sum_sim / pairs, sum_tuned / pairs);
-    println!(
-        "mean L1: sim-only {mean_sim:.3}, fine-tuned {mean_tuned:.3}; fine-tuned better in {better} of {pairs} (type, action) pairs"
-    );
-    assert!(
-        mean_tuned < 0.8 * mean_sim,
-        "fine-tuned {mean_tuned:.3} vs sim-only {mean_sim:.3}"
-    );
-    assert!(
-        better as f64 >= 0.75 * pairs,
-        "better in {better} of {pairs}"
-    );
+    for (what, errors) in [("outcome law", &outcome), ("relocation", &relocation)] {
+        let mean_sim = errors.iter().map(|e| e.sim).sum::<f64>() / pairs;
+        let mean_tuned = errors.iter().map(|e| e.tuned).sum::<f64>() / pairs;
+        let better: usize = errors.iter().map(|e| e.better).sum();
+        println!(
+            "{what}: mean error sim-only {mean_sim:.3}, fine-tuned {mean_tuned:.3}; fine-tuned better in {better} of {pairs} (type, action) pairs"
+        );
+        assert!(
+            mean_tuned < 0.8 * mean_sim,
+            "{what}: fine-tuned {mean_tuned:.3} vs sim-only {mean_sim:.3}"
+        );
+        assert!(
+            better as f64 >= 0.75 * pairs,
+            "{what}: better in {better} of {pairs}"
+        );
+        for (k, e) in errors.iter().enumerate() {
+            assert!(
+                e.tuned < e.sim,
+                "{what}: fine-tuning made {:?} worse ({:.3} against {:.3})",
+                TerrainType::ALL[k],
+                e.tuned / per_type,
+                e.sim / per_type
+            );
+        }
+    }
 }
