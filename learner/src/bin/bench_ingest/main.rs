@@ -5,7 +5,8 @@
 //! `cargo run --release -p learner --features bench --bin bench-ingest -- --json PATH`.
 //!
 //! Phases, all on 127.0.0.1 with explicit endpoints on free ports and multicast scouting off:
-//! 1. `ingest_core`: [`learner::Ingestor::ingest`] alone, in this process;
+//! 1. `ingest_core`: [`learner::Ingestor::ingest`] alone, in this process, on grid
+//!    transitions and on snake-shaped ones that carry relocations;
 //! 2. `soak`: the real learner node in a child process (this binary re-run as `learner`),
 //!    fed by `--workers` Zenoh sessions (`workers`);
 //! 3. `raw`: the same workers, unthrottled, to a child that only counts.
@@ -137,9 +138,7 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "[1/3] ingest core: Ingestor::ingest in this process, {:.1} s",
         a.core_seconds
     );
-    let core = tokio::task::block_in_place(|| {
-        ingest_core::ingest_core(a.batch, env_hash, a.core_seconds)
-    })?;
+    let core = tokio::task::block_in_place(|| ingest_core::ingest_core(a.batch, a.core_seconds))?;
     eprintln!(
         "[2/3] learner soak: {} workers -> learner child (sc_rmax), {:.2} min after {:.1} s warm-up",
         a.workers, a.minutes, a.warmup_seconds
@@ -170,7 +169,15 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         ),
         (
             "ingest core (no transport)",
-            format!("{:.2} M transitions/s", core / 1e6),
+            format!("{:.2} M transitions/s", core.grid / 1e6),
+        ),
+        (
+            "  with relocations (snake)",
+            format!(
+                "{:.2} M transitions/s ({:.2} of the grid's)",
+                core.relocations / 1e6,
+                core.relocations / core.grid
+            ),
         ),
         (
             "learner ingest over zenoh",
@@ -241,7 +248,9 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "rss_end_mb": soak.rss_end_mb,
         "rss_idle_mb": soak.rss_idle_mb,
         "rss_max_mb": soak.rss_max_mb,
-        "ingest_core_transitions_per_s": core,
+        "ingest_core_transitions_per_s": core.grid,
+        "ingest_core_relocations_transitions_per_s": core.relocations,
+        "ingest_core_relocations_over_grid": core.relocations / core.grid,
         "raw_zenoh_messages_per_s": raw.messages_per_s,
         "raw_zenoh_bytes_per_s": raw.bytes_per_s,
         "learner_messages_per_s": soak.transitions_per_s / a.batch as f64,
@@ -257,7 +266,7 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "batch_bytes": bytes,
         "window_batches": a.window,
         "ack_interval_ms": a.ack_interval_ms,
-        "what": "transitions_per_s: sim transitions folded by the real learner node (child process, sc_rmax on the 16x16 grid, EM + planning on the default cadence) per second of its uptime after the warm-up, fed over loopback Zenoh by `workers` peer sessions publishing TransitionBatch payloads of `batch_transitions` with ack-window flow control; raw_zenoh_*: the same payloads unthrottled to a child whose subscriber only counts; latency: Zenoh HLC timestamp of the learner's policy put to decode at each worker, during the soak; rss: learner child VmRSS (MiB) before load (idle), after the warm-up (start), at the end of the soak (end), max over the soak; ingest_core: Ingestor::ingest alone in-process on 1024 fresh payloads per round",
+        "what": "transitions_per_s: sim transitions folded by the real learner node (child process, sc_rmax on the 16x16 grid, EM + planning on the default cadence) per second of its uptime after the warm-up, fed over loopback Zenoh by `workers` peer sessions publishing TransitionBatch payloads of `batch_transitions` with ack-window flow control; raw_zenoh_*: the same payloads unthrottled to a child whose subscriber only counts; latency: Zenoh HLC timestamp of the learner's policy put to decode at each worker, during the soak; rss: learner child VmRSS (MiB) before load (idle), after the warm-up (start), at the end of the soak (end), max over the soak; ingest_core: Ingestor::ingest alone in-process on 1024 fresh payloads per round, of grid transitions; ingest_core_relocations: the same on uniformly drawn snake transitions, each with a relocation whose moments are folded too",
     });
     if let Some(path) = &a.json {
         if let Some(parent) = path.parent() {
