@@ -6,22 +6,24 @@
 
 use agents::envs::GridConfig;
 use agents::experiment::{bootstrap_ci, mean, median, resampled_mean, BOOTSTRAP_RESAMPLES};
-use agents::experiment::{draw_legend, labelled_line, run_grid, RunConfig, RunTrace};
+use agents::experiment::{draw_legend, labelled_line, RunTrace};
+use agents::experiment::{run_generative, GenerativeTrace, CONFIRM_EVALUATIONS};
 use agents::learners::l1_known_threshold;
 use agents::learners::OutcomeLikelihood;
 use agents::learners::{Clusters, ExplorationMode, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use clap::parser::ValueSource;
 use clap::{CommandFactory, FromArgMatches, Parser};
-use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
+#[path = "fig3/jobs.rs"]
+mod jobs;
 #[path = "fig3/k_sweep.rs"]
 mod k_sweep;
+
+use jobs::{run_config, run_jobs, run_parallel, Job};
 
 /// Reproduce the paper's Fig. 3 (SC-Rmax vs Rmax vs the known-type oracle on the 16x16 grid).
 #[derive(Parser, Debug)]
@@ -131,6 +133,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })
         .collect();
     let traces = run_jobs(&jobs, args, &format!("{} runs, m = {m}", jobs.len()))?;
+    // The bar counts finished seeds: a generative run stops once precision is confirmed.
+    let generative: Vec<GenerativeTrace> = run_parallel(
+        jobs.len() / kinds.len(),
+        jobs.len() / kinds.len(),
+        args,
+        &format!("{} on the generative model", sc_kind.name()),
+        |seed, progress| {
+            let grid = GridConfig {
+                seed: seed as u64,
+                n_types: args.types,
+                ..GridConfig::default()
+            };
+            let params = LearnerParams {
+                seed: seed as u64,
+                ..sc_params
+            };
+            let trace = run_generative(sc_kind, grid, &run_config(args, params), &|_| {})
+                .map_err(|e| format!("{} seed {seed}: {e}", sc_kind.name()))?;
+            progress(1);
+            Ok(trace)
+        },
+    )?;
     let groups: Vec<Vec<&RunTrace>> = kinds
         .iter()
         .map(|&k| traces.iter().filter(|t| t.learner == k).collect())
@@ -150,7 +174,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args.steps,
         args.csv_every,
     )?;
-    let summary = summarise(args, m, &kinds, &groups);
+    let summary = summarise(args, m, &kinds, &groups, &generative);
     std::fs::write(
         args.out.join("fig3.json"),
         serde_json::to_string_pretty(&summary)?,
@@ -186,6 +210,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
+    let g = &summary["sc_rmax_generative"]["samples_to_model_precision"];
+    println!(
+        "{:>16}: model precision mean {:>8.0} {} median {:>8.0} censored {}  (generative model)",
+        sc_kind.name(),
+        g["mean"].as_f64().unwrap_or(f64::NAN),
+        interval(&g["mean_ci95"], 0),
+        g["median"].as_f64().unwrap_or(f64::NAN),
+        g["censored_runs"],
+    );
+    for key in ["generative_over_oracle", "exploring_over_generative"] {
+        let r = &summary["generative_model_precision"][key];
+        println!(
+            "generative reference {key}: {:.2} {} ({} bound), medians {:.2}",
+            r["mean_ratio"].as_f64().unwrap_or(f64::NAN),
+            interval(&r["mean_ratio_ci95"], 2),
+            r["bound"].as_str().unwrap_or("?"),
+            r["median_ratio"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
     println!("wrote {}", args.out.display());
     Ok(())
 }
@@ -203,65 +246,6 @@ const VI: ValueIteration = ValueIteration {
     tolerance: 1e-4,
     max_sweeps: 10_000,
 };
-
-/// One run: a learner on a grid.
-struct Job {
-    kind: LearnerKind,
-    grid: GridConfig,
-    run: RunConfig,
-}
-
-fn run_config(args: &Args, params: LearnerParams) -> RunConfig {
-    RunConfig {
-        steps: args.steps,
-        eval_every: args.eval_every,
-        epsilon_model: args.epsilon_model,
-        epsilon_policy: args.epsilon_policy,
-        params,
-    }
-}
-
-/// Runs every job on `--threads` threads with a progress bar; traces come back in job order.
-fn run_jobs(
-    jobs: &[Job],
-    args: &Args,
-    message: &str,
-) -> Result<Vec<RunTrace>, Box<dyn std::error::Error>> {
-    let steps: usize = jobs.iter().map(|j| j.run.steps).sum();
-    let bar = ProgressBar::new(steps as u64);
-    bar.set_style(ProgressStyle::with_template(
-        "{elapsed_precise} [{bar:40}] {percent}% {msg} eta {eta}",
-    )?);
-    bar.set_message(message.to_string());
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<RunTrace>>> = Mutex::new(vec![None; jobs.len()]);
-    let failure: Mutex<Option<String>> = Mutex::new(None);
-    let threads = args
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(job) = jobs.get(i) else {
-                    break;
-                };
-                match run_grid(job.kind, job.grid, &job.run, &|n| bar.inc(n)) {
-                    Ok(trace) => results.lock().expect("results lock")[i] = Some(trace),
-                    Err(e) => {
-                        *failure.lock().expect("failure lock") =
-                            Some(format!("{} seed {}: {e}", job.kind.name(), job.grid.seed))
-                    }
-                }
-            });
-        }
-    });
-    bar.finish();
-    if let Some(e) = failure.into_inner()? {
-        return Err(e.into());
-    }
-    Ok(results.into_inner()?.into_iter().flatten().collect())
-}
 
 /// Mean and standard deviation over seeds of the cumulative reward after `step` steps.
 fn reward_stats(runs: &[&RunTrace], step: usize) -> (f64, f64) {
@@ -361,11 +345,14 @@ fn draw_svg(
 /// Per-seed values with censoring: a run that never settles counts as `steps` and is flagged,
 /// so the mean, the median and the interval are lower bounds when any run is censored.
 fn measure(runs: &[&RunTrace], steps: usize, pick: fn(&RunTrace) -> Option<usize>) -> Value {
-    let per_seed: Vec<f64> = runs
-        .iter()
-        .map(|t| pick(t).unwrap_or(steps) as f64)
-        .collect();
-    let censored: Vec<bool> = runs.iter().map(|t| pick(t).is_none()).collect();
+    let picked: Vec<Option<usize>> = runs.iter().map(|t| pick(t)).collect();
+    censored_measure(&picked, steps)
+}
+
+/// [`measure`] of per-seed values, `None` for a censored run.
+fn censored_measure(runs: &[Option<usize>], steps: usize) -> Value {
+    let per_seed: Vec<f64> = runs.iter().map(|r| r.unwrap_or(steps) as f64).collect();
+    let censored: Vec<bool> = runs.iter().map(Option::is_none).collect();
     let ci = bootstrap_ci(per_seed.len(), |idx| resampled_mean(&per_seed, idx));
     json!({
         "mean": mean(&per_seed),
@@ -411,7 +398,13 @@ fn ratio(a: &Value, b: &Value) -> Value {
     })
 }
 
-fn summarise(args: &Args, m: f64, kinds: &[LearnerKind], groups: &[Vec<&RunTrace>]) -> Value {
+fn summarise(
+    args: &Args,
+    m: f64,
+    kinds: &[LearnerKind],
+    groups: &[Vec<&RunTrace>],
+    generative_runs: &[GenerativeTrace],
+) -> Value {
     let mut learners = serde_json::Map::new();
     for (k, runs) in kinds.iter().zip(groups) {
         learners.insert(
@@ -433,6 +426,25 @@ fn summarise(args: &Args, m: f64, kinds: &[LearnerKind], groups: &[Vec<&RunTrace
             "samples_to_policy": ratio(&learners[a]["samples_to_policy"], &learners[b]["samples_to_policy"]),
         })
     };
+    let picked: Vec<Option<usize>> = generative_runs
+        .iter()
+        .map(|t| t.samples_to_model_precision)
+        .collect();
+    let sc = kinds[1].name();
+    let generative = json!({
+        "samples_to_model_precision": censored_measure(&picked, args.steps),
+        "what": format!("{sc} fed by the generative model: every open state in turn, actions cycling, no sample spent travelling: what inference costs under uniform allocation (a run stops once the error stayed within the threshold for {CONFIRM_EVALUATIONS} evaluations)"),
+    });
+    let over = |a: &Value, b: &Value| {
+        ratio(
+            &a["samples_to_model_precision"],
+            &b["samples_to_model_precision"],
+        )
+    };
+    let generative_ratios = json!({
+        "generative_over_oracle": over(&generative, &learners["ram_rmax_oracle"]),
+        "exploring_over_generative": over(&learners[sc], &generative),
+    });
     json!({
         "environment": format!("grid 16x16, {} terrain types, 4 actions, 5 outcomes", args.types),
         "seeds": args.seeds,
@@ -452,5 +464,7 @@ fn summarise(args: &Args, m: f64, kinds: &[LearnerKind], groups: &[Vec<&RunTrace
         "sc_rmax_learner": kinds[1].name(),
         "ratio_rmax_over_sc_rmax": both("rmax", kinds[1].name()),
         "ratio_sc_rmax_over_oracle": both(kinds[1].name(), "ram_rmax_oracle"),
+        "sc_rmax_generative": generative,
+        "generative_model_precision": generative_ratios,
     })
 }

@@ -223,6 +223,23 @@ impl GridWorld {
         &self.true_probs
     }
 
+    /// One transition of action `action` at state `s < S` drawn from the true law, without
+    /// moving the agent: the generative model of PAC-RL (Kearns & Singh 1999), which can
+    /// sample any state at will. The noise stream is the one [`Environment::step`] draws from.
+    pub fn sample_at(&mut self, s: usize, action: ActionId) -> Transition {
+        let a = action as usize % 4;
+        let row = &self.true_probs[(s * 4 + a) * 5..(s * 4 + a + 1) * 5];
+        let outcome = categorical(row, self.rng.random());
+        let next = self.spec.ram.eta_unchecked(s, outcome);
+        Transition {
+            state: s as StateId,
+            action: a as ActionId,
+            outcome: outcome as u16,
+            reward: self.spec.task.reward(next) as f32,
+            displacement: None,
+        }
+    }
+
     /// The state-action pairs a learner can visit: open, non-terminal cells, every action.
     pub fn eval_states(&self) -> Vec<usize> {
         (0..self.types.len())
@@ -241,12 +258,11 @@ impl Environment for GridWorld {
     }
 
     fn step(&mut self, action: ActionId) -> Step {
-        let s = self.state as usize;
-        let a = action as usize % 4;
-        let row = &self.true_probs[(s * 4 + a) * 5..(s * 4 + a + 1) * 5];
-        let outcome = categorical(row, self.rng.random());
-        let next = self.spec.ram.eta_unchecked(s, outcome);
-        let reward = self.spec.task.reward(next);
+        let transition = self.sample_at(self.state as usize, action);
+        let next = self
+            .spec
+            .ram
+            .eta_unchecked(transition.state as usize, transition.outcome as usize);
         let done = self.spec.task.terminal[next];
         self.state = if done {
             self.spec.task.start
@@ -254,13 +270,7 @@ impl Environment for GridWorld {
             next as StateId
         };
         Step {
-            transition: Transition {
-                state: s as StateId,
-                action: a as ActionId,
-                outcome: outcome as u16,
-                reward: reward as f32,
-                displacement: None,
-            },
+            transition,
             next: self.state,
             done,
         }

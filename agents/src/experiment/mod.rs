@@ -1,12 +1,15 @@
-//! Measuring learners: the online loop of the paper's Fig. 3 ([`run_grid`]), model error and
+//! Measuring learners: the online loop of the paper's Fig. 3 ([`run_grid`]), the same
+//! learner on the generative model ([`run_generative`], its inference floor), model error and
 //! clustering agreement, and the summary statistics every benchmark reports.
 
+mod generative;
 mod metrics;
 #[cfg(feature = "plots")]
 mod plot;
 mod run;
 mod summary;
 
+pub use generative::{run_generative, GenerativeTrace, CONFIRM_EVALUATIONS};
 pub use metrics::{adjusted_rand_index, mean_l1_error, next_state_l1};
 #[cfg(feature = "plots")]
 pub use plot::{draw_legend, labelled_line};

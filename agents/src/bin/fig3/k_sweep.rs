@@ -15,7 +15,8 @@
 //! threshold on average over all states, so the threshold is crossed early, but it never
 //! goes away. The final model error (mean over the last [`FINAL_EVALS`] evaluations) shows it.
 
-use super::{measure, run_config, run_jobs, Args, Job, VI};
+use super::jobs::{run_config, run_jobs, Job};
+use super::{measure, Args, VI};
 use agents::envs::GridConfig;
 use agents::experiment::{draw_legend, labelled_line, RunTrace};
 use agents::learners::OutcomeLikelihood;

@@ -1,0 +1,151 @@
+//! A type learner on the generative model: the same learner fed by
+//! [`GridWorld::sample_at`] instead of by its own exploration. Every open state is sampled in
+//! turn, one action at a time (cycling, offset by the state), so no sample is spent travelling
+//! and every state gets an equal share as early as it can. The samples this needs to reach
+//! model precision are what the learner's inference costs under uniform allocation. It is a
+//! reference, not a lower bound: an explorer that spends more samples on ambiguous states
+//! than on clear ones can do better (`docs/exploration.md`).
+
+use crate::envs::{Environment, GridConfig, GridWorld};
+use crate::experiment::{mean_l1_error, settle, RunConfig};
+use crate::learners::Learner;
+use crate::learners::{AnyLearner, LearnerKind};
+use crate::model::RamError;
+
+/// Evaluations the model error must stay within `epsilon_model` before the run stops: the
+/// threshold rule of [`settle`] over a window of this many evaluations.
+pub const CONFIRM_EVALUATIONS: usize = 20;
+
+/// What a generative-model run measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GenerativeTrace {
+    /// The steps at which the model error was measured.
+    pub eval_steps: Vec<usize>,
+    /// Mean L1 model error at each evaluation.
+    pub model_error: Vec<f64>,
+    /// Samples until the model error settles below `epsilon_model` (`None`: censored at
+    /// `cfg.steps`).
+    pub samples_to_model_precision: Option<usize>,
+}
+
+/// Runs `kind` on the grid `grid` from the generative model, updating after every sample
+/// as [`crate::experiment::run_grid`] does, until the model error has stayed within
+/// `cfg.epsilon_model` for [`CONFIRM_EVALUATIONS`] evaluations or `cfg.steps` samples.
+/// `progress` is called with the samples done since its last call, at every evaluation.
+pub fn run_generative(
+    kind: LearnerKind,
+    grid: GridConfig,
+    cfg: &RunConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<GenerativeTrace, RamError> {
+    let mut env = GridWorld::new(grid)?;
+    let spec = env.spec().clone();
+    let mut learner = AnyLearner::new(kind, &spec, &cfg.params, Some(env.true_types()))?;
+    let states = env.eval_states();
+    let n_actions = spec.ram.spec().n_actions;
+    let mut trace = GenerativeTrace {
+        eval_steps: Vec::new(),
+        model_error: Vec::new(),
+        samples_to_model_precision: None,
+    };
+    learner.update();
+    let mut within = 0usize;
+    for step in 1..=cfg.steps {
+        let (round, i) = ((step - 1) / states.len(), (step - 1) % states.len());
+        let s = states[i];
+        let t = env.sample_at(s, ((round + s) % n_actions) as u16);
+        learner.observe(&t, 1.0)?;
+        learner.update();
+        if step % cfg.eval_every == 0 || step == cfg.steps {
+            progress(cfg.eval_every as u64);
+            let error = mean_l1_error(&learner, &spec.ram, env.true_probs(), &states);
+            trace.eval_steps.push(step);
+            trace.model_error.push(error);
+            within = if error <= cfg.epsilon_model {
+                within + 1
+            } else {
+                0
+            };
+            if within >= CONFIRM_EVALUATIONS {
+                break;
+            }
+        }
+    }
+    trace.samples_to_model_precision =
+        settle(&trace.eval_steps, &trace.model_error, cfg.epsilon_model);
+    Ok(trace)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learners::{l1_known_threshold, ExplorationMode, LearnerParams, OutcomeLikelihood};
+    use crate::planning::ValueIteration;
+
+    fn config(steps: usize) -> RunConfig {
+        RunConfig {
+            steps,
+            eval_every: 50,
+            epsilon_model: 0.2,
+            epsilon_policy: 0.1,
+            params: LearnerParams {
+                m: l1_known_threshold(5, 0.5, 0.1),
+                n_types: 3,
+                seed: 0,
+                exploration: ExplorationMode::ModelBonus,
+                likelihood: OutcomeLikelihood::Categorical,
+                vi: ValueIteration::default(),
+            },
+        }
+    }
+
+    #[test]
+    fn the_generative_model_draws_from_the_true_law_without_moving_the_agent() {
+        let mut env = GridWorld::new(GridConfig::default()).unwrap();
+        let (s, a) = (env.eval_states()[40], 2usize);
+        let start = env.state();
+        let mut freq = [0.0; 5];
+        let draws = 20_000;
+        for _ in 0..draws {
+            let t = env.sample_at(s, a as u16);
+            assert_eq!((t.state as usize, t.action as usize), (s, a));
+            freq[t.outcome as usize] += 1.0 / draws as f64;
+        }
+        assert_eq!(env.state(), start, "sampling moved the agent");
+        let truth = &env.true_probs()[(s * 4 + a) * 5..(s * 4 + a + 1) * 5];
+        for (f, p) in freq.iter().zip(truth) {
+            assert!((f - p).abs() < 0.015, "{freq:?} against {truth:?}");
+        }
+    }
+
+    #[test]
+    fn a_generative_run_stops_once_precision_is_confirmed() {
+        let cfg = config(20_000);
+        let t = run_generative(LearnerKind::Oracle, GridConfig::default(), &cfg, &|_| {}).unwrap();
+        let reached = t
+            .samples_to_model_precision
+            .expect("the oracle reaches precision");
+        // The oracle pools every state of a type: a few samples per state are plenty.
+        assert!(reached < 1_500, "oracle needed {reached} samples");
+        let tail = &t.model_error[t.model_error.len() - CONFIRM_EVALUATIONS..];
+        assert!(tail.iter().all(|&e| e <= cfg.epsilon_model), "{tail:?}");
+        assert_eq!(
+            *t.eval_steps.last().unwrap(),
+            reached + (CONFIRM_EVALUATIONS - 1) * cfg.eval_every,
+            "the run went on past its confirmation window"
+        );
+    }
+
+    #[test]
+    fn a_run_too_short_for_precision_is_censored() {
+        let t = run_generative(
+            LearnerKind::ScRmax,
+            GridConfig::default(),
+            &config(300),
+            &|_| {},
+        )
+        .unwrap();
+        assert_eq!(t.samples_to_model_precision, None);
+        assert_eq!(t.eval_steps.last(), Some(&300));
+    }
+}
