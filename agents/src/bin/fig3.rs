@@ -181,56 +181,52 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     for k in kinds {
         let l = &summary["learners"][k.name()];
-        let line = |what: &str| {
-            let v = &l[what];
-            format!(
-                "mean {:>8.0} {} median {:>8.0} censored {}",
-                v["mean"].as_f64().unwrap_or(f64::NAN),
-                interval(&v["mean_ci95"], 0),
-                v["median"].as_f64().unwrap_or(f64::NAN),
-                v["censored_runs"],
-            )
-        };
         println!(
             "{:>16}: model precision {}",
             k.name(),
-            line("samples_to_model_precision")
+            measure_line(&l["samples_to_model_precision"])
         );
-        println!("{:>16}  policy          {}", "", line("samples_to_policy"));
+        let policy = measure_line(&l["samples_to_policy"]);
+        println!("{:>16}  policy          {policy}", "");
     }
     for key in ["ratio_rmax_over_sc_rmax", "ratio_sc_rmax_over_oracle"] {
         for what in ["samples_to_model_precision", "samples_to_policy"] {
-            let r = &summary[key][what];
-            println!(
-                "{key} {what}: {:.2} {} ({} bound), medians {:.2}",
-                r["mean_ratio"].as_f64().unwrap_or(f64::NAN),
-                interval(&r["mean_ratio_ci95"], 2),
-                r["bound"].as_str().unwrap_or("?"),
-                r["median_ratio"].as_f64().unwrap_or(f64::NAN),
-            );
+            println!("{key} {what}: {}", ratio_line(&summary[key][what]));
         }
     }
-    let g = &summary["sc_rmax_generative"]["samples_to_model_precision"];
     println!(
-        "{:>16}: model precision mean {:>8.0} {} median {:>8.0} censored {}  (generative model)",
+        "{:>16}: model precision {}  (generative model)",
         sc_kind.name(),
-        g["mean"].as_f64().unwrap_or(f64::NAN),
-        interval(&g["mean_ci95"], 0),
-        g["median"].as_f64().unwrap_or(f64::NAN),
-        g["censored_runs"],
+        measure_line(&summary["sc_rmax_generative"]["samples_to_model_precision"])
     );
     for key in ["generative_over_oracle", "exploring_over_generative"] {
         let r = &summary["generative_model_precision"][key];
-        println!(
-            "generative reference {key}: {:.2} {} ({} bound), medians {:.2}",
-            r["mean_ratio"].as_f64().unwrap_or(f64::NAN),
-            interval(&r["mean_ratio_ci95"], 2),
-            r["bound"].as_str().unwrap_or("?"),
-            r["median_ratio"].as_f64().unwrap_or(f64::NAN),
-        );
+        println!("generative reference {key}: {}", ratio_line(r));
     }
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// A [`measure`] for the console: mean, interval, median, censored runs.
+fn measure_line(v: &Value) -> String {
+    format!(
+        "mean {:>8.0} {} median {:>8.0} censored {}",
+        v["mean"].as_f64().unwrap_or(f64::NAN),
+        interval(&v["mean_ci95"], 0),
+        v["median"].as_f64().unwrap_or(f64::NAN),
+        v["censored_runs"],
+    )
+}
+
+/// A [`ratio`] for the console: mean ratio, interval, bound, ratio of medians.
+fn ratio_line(r: &Value) -> String {
+    format!(
+        "{:.2} {} ({} bound), medians {:.2}",
+        r["mean_ratio"].as_f64().unwrap_or(f64::NAN),
+        interval(&r["mean_ratio_ci95"], 2),
+        r["bound"].as_str().unwrap_or("?"),
+        r["median_ratio"].as_f64().unwrap_or(f64::NAN),
+    )
 }
 
 /// `[lo, hi]` of a JSON interval, for the console.
