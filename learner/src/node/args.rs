@@ -22,8 +22,11 @@ pub struct LearnerArgs {
     #[arg(long, default_value = "sc_rmax", value_parser = parse_kind)]
     pub agent: LearnerKind,
     /// Known-ness threshold m (samples per state-action, or per type-action for SC-Rmax).
-    #[arg(long, default_value_t = 10.0)]
-    pub m: f64,
+    /// Default: the L1 bound for the environment's outcome count with epsilon 0.5 and delta
+    /// 0.1 (`agents::learners::l1_known_threshold`): 46 on the grid (5 outcomes), 169 on the
+    /// snake (27).
+    #[arg(long)]
+    pub m: Option<f64>,
     /// SC-Rmax's number of types: `auto` learns it (a Chinese-restaurant prior over types,
     /// `sc_rmax_auto`); a number K fixes it. Only read with `--agent sc_rmax`. `auto` is the
     /// default because nobody knows how many terrains a site has.
