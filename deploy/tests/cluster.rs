@@ -248,3 +248,34 @@ async fn snakectl_up_runs_watches_and_lists_a_cluster() {
         assert!(summary["workers"][w]["transitions"].as_u64().unwrap() > 0);
     }
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn snake_workers_slower_than_their_rate_still_stop_promptly() {
+    // Two workers share these two cores with the learner and step the physics snake at a
+    // few hundred primitives a second each, well under `snakectl up`'s default 500 a second
+    // for each of their 4 envs. A worker that owed the missed steps built an ever larger
+    // backlog and looked at its stop flag ever less often: `snakectl up --env snake` had to
+    // kill its workers, and their summaries were lost.
+    let c = Cluster::new("slow-worker").await;
+    let _learner = c.learner("learner", &["--env", "snake"]);
+    let mut workers: Vec<ChildProc> = (0..2)
+        .map(|i| {
+            let id = format!("w{i}");
+            c.worker(&id, i, "500", &["--env", "snake", "--drain-ms", "500"])
+        })
+        .collect();
+    tokio::time::sleep(Duration::from_secs(15)).await;
+    for w in &workers {
+        w.terminate();
+    }
+    let asked = Instant::now();
+    for w in &mut workers {
+        let summary = c.finished(w, Duration::from_secs(30));
+        assert!(summary["transitions"].as_u64().unwrap() > 0, "{summary}");
+    }
+    let took = asked.elapsed();
+    assert!(
+        took < Duration::from_secs(3),
+        "the workers took {took:?} to stop (drain 0.5 s)"
+    );
+}

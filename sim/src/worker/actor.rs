@@ -78,7 +78,12 @@ impl Actor {
             self.switch_policy(&mut p);
             let now = Instant::now();
             let steps = if self.args.rate > 0.0 {
+                // At most one tick's steps of credit (and one more, so a rate below one step
+                // a tick still steps): an env slower than the rate then steps as fast as it
+                // can instead of owing an ever larger backlog, and the loop looks at `stop`
+                // at least once a tick's work.
                 credit += self.args.rate * now.duration_since(last_tick).as_secs_f64();
+                credit = credit.min(self.args.rate * TICK.as_secs_f64() + 1.0);
                 let k = credit.floor();
                 credit -= k;
                 k as usize

@@ -24,7 +24,8 @@ pub struct WorkerArgs {
     /// Seed of the environments' noise and of the exploratory rule.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Steps per second of each environment (0: as fast as it goes).
+    /// Steps per second of each environment (0: as fast as it goes). An environment slower
+    /// than this steps as fast as it can; it never builds a backlog to catch up.
     #[arg(long, default_value_t = 500.0)]
     pub rate: f64,
     /// Transitions per batch.
