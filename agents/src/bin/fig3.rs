@@ -7,7 +7,8 @@
 use agents::envs::GridConfig;
 use agents::experiment::{bootstrap_ci, mean, median, resampled_mean, BOOTSTRAP_RESAMPLES};
 use agents::experiment::{draw_legend, labelled_line, RunTrace};
-use agents::experiment::{run_generative, GenerativeTrace, CONFIRM_EVALUATIONS};
+use agents::experiment::{run_generative, Allocation, GenerativeTrace};
+use agents::experiment::{AMBIGUOUS_BUDGET, CONFIRM_EVALUATIONS, WARM_ROUNDS};
 use agents::learners::l1_known_threshold;
 use agents::learners::OutcomeLikelihood;
 use agents::learners::{Clusters, ExplorationMode, LearnerKind, LearnerParams};
@@ -133,13 +134,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })
         .collect();
     let traces = run_jobs(&jobs, args, &format!("{} runs, m = {m}", jobs.len()))?;
-    // The bar counts finished seeds: a generative run stops once precision is confirmed.
+    // Per seed, both allocations; the bar counts finished runs, since a generative run stops
+    // once precision is confirmed.
+    let n_generative = ALLOCATIONS.len() * args.seeds as usize;
     let generative: Vec<GenerativeTrace> = run_parallel(
-        jobs.len() / kinds.len(),
-        jobs.len() / kinds.len(),
+        n_generative,
+        n_generative,
         args,
         &format!("{} on the generative model", sc_kind.name()),
-        |seed, progress| {
+        |i, progress| {
+            let (seed, allocation) = (i / ALLOCATIONS.len(), ALLOCATIONS[i % ALLOCATIONS.len()].1);
             let grid = GridConfig {
                 seed: seed as u64,
                 n_types: args.types,
@@ -149,7 +153,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 seed: seed as u64,
                 ..sc_params
             };
-            let trace = run_generative(sc_kind, grid, &run_config(args, params), &|_| {})
+            let trace = run_generative(sc_kind, grid, &run_config(args, params), allocation)
                 .map_err(|e| format!("{} seed {seed}: {e}", sc_kind.name()))?;
             progress(1);
             Ok(trace)
@@ -194,14 +198,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("{key} {what}: {}", ratio_line(&summary[key][what]));
         }
     }
-    println!(
-        "{:>16}: model precision {}  (generative model)",
-        sc_kind.name(),
-        measure_line(&summary["sc_rmax_generative"]["samples_to_model_precision"])
-    );
-    for key in ["generative_over_oracle", "exploring_over_generative"] {
-        let r = &summary["generative_model_precision"][key];
-        println!("generative reference {key}: {}", ratio_line(r));
+    for (name, _) in ALLOCATIONS {
+        let g = &summary["sc_rmax_generative"][name];
+        println!(
+            "{:>16}: model precision {}  (generative model, {name})",
+            sc_kind.name(),
+            measure_line(&g["samples_to_model_precision"])
+        );
+        for key in ["over_oracle", "exploring_over_it"] {
+            println!("  {key}: {}", ratio_line(&g[key]));
+        }
     }
     println!("wrote {}", args.out.display());
     Ok(())
@@ -236,6 +242,12 @@ fn interval(v: &Value, digits: usize) -> String {
         _ => "[-]".into(),
     }
 }
+
+/// The generative model's allocations, by their names in `fig3.json`.
+const ALLOCATIONS: [(&str, Allocation); 2] = [
+    ("uniform", Allocation::Uniform),
+    ("most_ambiguous", Allocation::MostAmbiguous),
+];
 
 /// Planning stopping rule of every run.
 const VI: ValueIteration = ValueIteration {
@@ -422,25 +434,34 @@ fn summarise(
             "samples_to_policy": ratio(&learners[a]["samples_to_policy"], &learners[b]["samples_to_policy"]),
         })
     };
-    let picked: Vec<Option<usize>> = generative_runs
-        .iter()
-        .map(|t| t.samples_to_model_precision)
-        .collect();
     let sc = kinds[1].name();
-    let generative = json!({
-        "samples_to_model_precision": censored_measure(&picked, args.steps),
-        "what": format!("{sc} fed by the generative model: every open state in turn, actions cycling, no sample spent travelling: what inference costs under uniform allocation (a run stops once the error stayed within the threshold for {CONFIRM_EVALUATIONS} evaluations)"),
-    });
     let over = |a: &Value, b: &Value| {
         ratio(
             &a["samples_to_model_precision"],
             &b["samples_to_model_precision"],
         )
     };
-    let generative_ratios = json!({
-        "generative_over_oracle": over(&generative, &learners["ram_rmax_oracle"]),
-        "exploring_over_generative": over(&learners[sc], &generative),
-    });
+    let mut generative = serde_json::Map::new();
+    for (j, (name, _)) in ALLOCATIONS.iter().enumerate() {
+        let picked: Vec<Option<usize>> = generative_runs
+            .iter()
+            .skip(j)
+            .step_by(ALLOCATIONS.len())
+            .map(|t| t.samples_to_model_precision)
+            .collect();
+        let measured = json!({
+            "samples_to_model_precision": censored_measure(&picked, args.steps),
+        });
+        let row = json!({
+            "samples_to_model_precision": measured["samples_to_model_precision"],
+            "over_oracle": over(&measured, &learners["ram_rmax_oracle"]),
+            "exploring_over_it": over(&learners[sc], &measured),
+        });
+        generative.insert((*name).into(), row);
+    }
+    generative.insert("what".into(), json!(format!(
+        "{sc} fed by the generative model, no sample spent travelling: `uniform` samples every open state in turn; `most_ambiguous` does {WARM_ROUNDS} such rounds, then always the state under {AMBIGUOUS_BUDGET} samples with the lowest min(conf, 1 - nov). A run stops once the error stayed within the threshold for {CONFIRM_EVALUATIONS} evaluations"
+    )));
     json!({
         "environment": format!("grid 16x16, {} terrain types, 4 actions, 5 outcomes", args.types),
         "seeds": args.seeds,
@@ -461,6 +482,5 @@ fn summarise(
         "ratio_rmax_over_sc_rmax": both("rmax", kinds[1].name()),
         "ratio_sc_rmax_over_oracle": both(kinds[1].name(), "ram_rmax_oracle"),
         "sc_rmax_generative": generative,
-        "generative_model_precision": generative_ratios,
     })
 }

@@ -1,16 +1,39 @@
 //! A type learner on the generative model: the same learner fed by
-//! [`GridWorld::sample_at`] instead of by its own exploration. Every open state is sampled in
-//! turn, one action at a time (cycling, offset by the state), so no sample is spent travelling
-//! and every state gets an equal share as early as it can. The samples this needs to reach
-//! model precision are what the learner's inference costs under uniform allocation. It is a
-//! reference, not a lower bound: an explorer that spends more samples on ambiguous states
-//! than on clear ones can do better (`docs/exploration.md`).
+//! [`GridWorld::sample_at`] instead of by its own exploration, so no sample is spent
+//! travelling. Two allocations of the samples ([`Allocation`]):
+//! - **uniform**: every open state in turn, one action at a time (cycling, offset by the
+//!   state), so every state gets an equal share as early as it can;
+//! - **most ambiguous first**: [`WARM_ROUNDS`] uniform rounds, then always the state whose
+//!   type the learner is least sure of (lowest `min(conf_s, 1 - nov_s)`, Eq. N) among those
+//!   with fewer than [`AMBIGUOUS_BUDGET`] samples, uniform again once none is left.
+//!
+//! The samples each needs to reach model precision are what the learner's inference costs
+//! when travel is free. They are references, not lower bounds: a cleverer allocation can
+//! do better still (`docs/exploration.md`).
 
 use crate::envs::{Environment, GridConfig, GridWorld};
 use crate::experiment::{mean_l1_error, settle, RunConfig};
 use crate::learners::Learner;
 use crate::learners::{AnyLearner, LearnerKind};
 use crate::model::RamError;
+
+/// How a generative run picks the next state to sample (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Allocation {
+    /// Every open state in turn.
+    Uniform,
+    /// The state whose type the learner is least sure of, after [`WARM_ROUNDS`] uniform
+    /// rounds; uniform for a learner without types.
+    MostAmbiguous,
+}
+
+/// Uniform rounds before [`Allocation::MostAmbiguous`] starts choosing: a state's first
+/// samples say little, and the types need data from every region to take shape.
+pub const WARM_ROUNDS: usize = 2;
+
+/// [`Allocation::MostAmbiguous`] stops choosing a state once it has this many samples (the
+/// uniform round-robin still passes by it).
+pub const AMBIGUOUS_BUDGET: usize = 12;
 
 /// Evaluations the model error must stay within `epsilon_model` before the run stops: the
 /// threshold rule of [`settle`] over a window of this many evaluations.
@@ -28,15 +51,15 @@ pub struct GenerativeTrace {
     pub samples_to_model_precision: Option<usize>,
 }
 
-/// Runs `kind` on the grid `grid` from the generative model, updating after every sample
-/// as [`crate::experiment::run_grid`] does, until the model error has stayed within
-/// `cfg.epsilon_model` for [`CONFIRM_EVALUATIONS`] evaluations or `cfg.steps` samples.
-/// `progress` is called with the samples done since its last call, at every evaluation.
+/// Runs `kind` on the grid `grid` from the generative model with `allocation`, updating
+/// after every sample as [`crate::experiment::run_grid`] does, until the model error has
+/// stayed within `cfg.epsilon_model` for [`CONFIRM_EVALUATIONS`] evaluations or `cfg.steps`
+/// samples.
 pub fn run_generative(
     kind: LearnerKind,
     grid: GridConfig,
     cfg: &RunConfig,
-    progress: &(dyn Fn(u64) + Sync),
+    allocation: Allocation,
 ) -> Result<GenerativeTrace, RamError> {
     let mut env = GridWorld::new(grid)?;
     let spec = env.spec().clone();
@@ -50,14 +73,20 @@ pub fn run_generative(
     };
     learner.update();
     let mut within = 0usize;
+    let mut samples = vec![0usize; spec.ram.spec().n_states];
     for step in 1..=cfg.steps {
-        let (round, i) = ((step - 1) / states.len(), (step - 1) % states.len());
-        let s = states[i];
-        let t = env.sample_at(s, ((round + s) % n_actions) as u16);
+        let uniform = states[(step - 1) % states.len()];
+        let s = match allocation {
+            Allocation::MostAmbiguous if step > WARM_ROUNDS * states.len() => {
+                most_ambiguous(&learner, &states, &samples).unwrap_or(uniform)
+            }
+            _ => uniform,
+        };
+        let t = env.sample_at(s, ((samples[s] + s) % n_actions) as u16);
+        samples[s] += 1;
         learner.observe(&t, 1.0)?;
         learner.update();
         if step % cfg.eval_every == 0 || step == cfg.steps {
-            progress(cfg.eval_every as u64);
             let error = mean_l1_error(&learner, &spec.ram, env.true_probs(), &states);
             trace.eval_steps.push(step);
             trace.model_error.push(error);
@@ -74,6 +103,25 @@ pub fn run_generative(
     trace.samples_to_model_precision =
         settle(&trace.eval_steps, &trace.model_error, cfg.epsilon_model);
     Ok(trace)
+}
+
+/// The state under [`AMBIGUOUS_BUDGET`] samples whose type `learner` is least sure of (fewer
+/// samples, then the lower index, break ties); `None` when none is left or the learner has
+/// no types.
+fn most_ambiguous(learner: &AnyLearner, states: &[usize], samples: &[usize]) -> Option<usize> {
+    let sureness = |s: usize| {
+        learner
+            .type_evidence(s)
+            .map(|e| e.confidence.min(1.0 - e.novelty))
+    };
+    let mut best: Option<(f64, usize, usize)> = None;
+    for &s in states.iter().filter(|&&s| samples[s] < AMBIGUOUS_BUDGET) {
+        let key = (sureness(s)?, samples[s], s);
+        if best.is_none_or(|b| key.0 < b.0 || (key.0 == b.0 && (key.1, key.2) < (b.1, b.2))) {
+            best = Some(key);
+        }
+    }
+    best.map(|b| b.2)
 }
 
 #[cfg(test)]
@@ -121,7 +169,13 @@ mod tests {
     #[test]
     fn a_generative_run_stops_once_precision_is_confirmed() {
         let cfg = config(20_000);
-        let t = run_generative(LearnerKind::Oracle, GridConfig::default(), &cfg, &|_| {}).unwrap();
+        let t = run_generative(
+            LearnerKind::Oracle,
+            GridConfig::default(),
+            &cfg,
+            Allocation::Uniform,
+        )
+        .unwrap();
         let reached = t
             .samples_to_model_precision
             .expect("the oracle reaches precision");
@@ -142,10 +196,45 @@ mod tests {
             LearnerKind::ScRmax,
             GridConfig::default(),
             &config(300),
-            &|_| {},
+            Allocation::MostAmbiguous,
         )
         .unwrap();
         assert_eq!(t.samples_to_model_precision, None);
         assert_eq!(t.eval_steps.last(), Some(&300));
+    }
+
+    #[test]
+    fn only_a_type_learner_is_allocated_by_ambiguity() {
+        let run = |kind, allocation| {
+            run_generative(kind, GridConfig::default(), &config(1_500), allocation).unwrap()
+        };
+        // The oracle has no types to be unsure of: both allocations sample alike.
+        assert_eq!(
+            run(LearnerKind::Oracle, Allocation::Uniform),
+            run(LearnerKind::Oracle, Allocation::MostAmbiguous)
+        );
+        // SC-Rmax leaves the uniform round-robin after the warm-up rounds.
+        let (uniform, ambiguous) = (
+            run(LearnerKind::ScRmax, Allocation::Uniform),
+            run(LearnerKind::ScRmax, Allocation::MostAmbiguous),
+        );
+        let warm = WARM_ROUNDS
+            * GridWorld::new(GridConfig::default())
+                .unwrap()
+                .eval_states()
+                .len();
+        let before = uniform
+            .eval_steps
+            .iter()
+            .take_while(|&&s| s <= warm)
+            .count();
+        assert_eq!(
+            uniform.model_error[..before],
+            ambiguous.model_error[..before]
+        );
+        assert_ne!(
+            uniform.model_error[before..],
+            ambiguous.model_error[before..]
+        );
     }
 }

@@ -9,7 +9,9 @@ mod plot;
 mod run;
 mod summary;
 
-pub use generative::{run_generative, GenerativeTrace, CONFIRM_EVALUATIONS};
+pub use generative::{
+    run_generative, Allocation, GenerativeTrace, AMBIGUOUS_BUDGET, CONFIRM_EVALUATIONS, WARM_ROUNDS,
+};
 pub use metrics::{adjusted_rand_index, mean_l1_error, next_state_l1};
 #[cfg(feature = "plots")]
 pub use plot::{draw_legend, labelled_line};

@@ -8,7 +8,7 @@
 use crate::clustering::CrpConfig;
 use crate::learners::RamRmax;
 use crate::learners::Rmax;
-use crate::learners::{Exploration, ExplorationMode, Learner, UpdateStats};
+use crate::learners::{Exploration, ExplorationMode, Learner, TypeEvidence, UpdateStats};
 use crate::learners::{OutcomeLikelihood, ScRmax, ScRmaxConfig};
 use crate::learners::{ScRmaxAuto, ScRmaxAutoConfig};
 use crate::model::CountTable;
@@ -248,5 +248,8 @@ impl Learner for AnyLearner {
     }
     fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]) {
         self.inner().outcome_probs(s, a, out)
+    }
+    fn type_evidence(&self, s: usize) -> Option<TypeEvidence> {
+        self.inner().type_evidence(s)
     }
 }

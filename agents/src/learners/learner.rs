@@ -1,6 +1,7 @@
 //! The interface shared by every learner (Rmax, the RAM-Rmax oracle, SC-Rmax): feed it
 //! transitions or whole count tables, ask it to update, read its policy and what it knows.
 
+use crate::learners::TypeEvidence;
 use crate::model::CountTable;
 use crate::model::RamError;
 use crate::model::Transition;
@@ -86,4 +87,10 @@ pub trait Learner {
     /// Writes the learned `P(o | s, a)` into `out` (length `H`). Pairs without data get the
     /// learner's prior guess; callers pass valid indices.
     fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]);
+
+    /// What the learner knows about state `s`'s type; `None` for a learner with no types to
+    /// learn (Rmax, the known-type oracle).
+    fn type_evidence(&self, _s: usize) -> Option<TypeEvidence> {
+        None
+    }
 }

@@ -328,4 +328,8 @@ impl Learner for ScRmaxAuto {
     fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]) {
         self.tables.outcome_probs(s, a, out)
     }
+
+    fn type_evidence(&self, s: usize) -> Option<TypeEvidence> {
+        Some(self.evidence(self.sites.site(s)))
+    }
 }

@@ -311,11 +311,6 @@ impl ScRmax {
         self.evidence[self.sites.site(s)].confidence
     }
 
-    /// What the learner knows about state `s`'s type: `conf`, `nov` (Eq. N), `spread` of its site.
-    pub fn evidence(&self, s: usize) -> TypeEvidence {
-        self.evidence[self.sites.site(s)]
-    }
-
     /// The outcome model `theta_kfa.` of type `k` seen in frame `f`, action `a`.
     pub fn type_model(&self, k: usize, f: usize, a: usize) -> &[f64] {
         let h = self.counts.spec().n_outcomes;
@@ -457,6 +452,11 @@ impl Learner for ScRmax {
 
     fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]) {
         self.tables.outcome_probs(s, a, out)
+    }
+
+    /// `conf`, `nov` (Eq. N) and `spread` of state `s`'s site.
+    fn type_evidence(&self, s: usize) -> Option<TypeEvidence> {
+        Some(self.evidence[self.sites.site(s)])
     }
 }
 
