@@ -9,8 +9,8 @@ use agents::experiment::{bootstrap_ci, mean, median, resampled_mean, BOOTSTRAP_R
 use agents::experiment::{draw_legend, labelled_line, RunTrace};
 use agents::experiment::{run_generative, Allocation, GenerativeTrace};
 use agents::experiment::{AMBIGUOUS_BUDGET, CONFIRM_EVALUATIONS, WARM_ROUNDS};
-use agents::learners::l1_known_threshold;
 use agents::learners::OutcomeLikelihood;
+use agents::learners::{l1_known_threshold, KNOWN_DELTA, KNOWN_EPSILON};
 use agents::learners::{Clusters, ExplorationMode, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use clap::parser::ValueSource;
@@ -60,10 +60,10 @@ struct Args {
     #[arg(long, value_delimiter = ',', default_values_t = [2, 3, 5, 8])]
     k_values: Vec<usize>,
     /// L1 accuracy that defines known-ness; with --delta it sets m (Weissman et al. 2003).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = KNOWN_EPSILON)]
     known_epsilon: f64,
     /// Failure probability of the known-ness bound.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = KNOWN_DELTA)]
     delta: f64,
     /// Override m directly (visits per state-action, or effective visits per type-action).
     #[arg(long)]

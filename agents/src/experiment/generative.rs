@@ -1,5 +1,5 @@
 //! A type learner on the generative model: the same learner fed by
-//! [`GridWorld::sample_at`] instead of by its own exploration, so no sample is spent
+//! [`GridWorld::sample_at`](crate::envs::GridWorld::sample_at) instead of by its own exploration, so no sample is spent
 //! travelling. Two allocations of the samples ([`Allocation`]):
 //! - **uniform**: every open state in turn, one action at a time (cycling, offset by the
 //!   state), so every state gets an equal share as early as it can;
@@ -11,7 +11,8 @@
 //! when travel is free. They are references, not lower bounds: a cleverer allocation can
 //! do better still (`docs/exploration.md`).
 
-use crate::envs::{Environment, GridConfig, GridWorld};
+use crate::envs::{Environment, GridConfig};
+use crate::experiment::run::start_grid;
 use crate::experiment::{mean_l1_error, settle, RunConfig};
 use crate::learners::Learner;
 use crate::learners::{AnyLearner, LearnerKind};
@@ -61,9 +62,8 @@ pub fn run_generative(
     cfg: &RunConfig,
     allocation: Allocation,
 ) -> Result<GenerativeTrace, RamError> {
-    let mut env = GridWorld::new(grid)?;
+    let (mut env, mut learner) = start_grid(kind, grid, &cfg.params)?;
     let spec = env.spec().clone();
-    let mut learner = AnyLearner::new(kind, &spec, &cfg.params, Some(env.true_types()))?;
     let states = env.eval_states();
     let n_actions = spec.ram.spec().n_actions;
     let mut trace = GenerativeTrace {
@@ -74,13 +74,13 @@ pub fn run_generative(
     learner.update();
     let mut within = 0usize;
     let mut samples = vec![0usize; spec.ram.spec().n_states];
+    let chooses = allocation == Allocation::MostAmbiguous && learner.type_evidence(0).is_some();
     for step in 1..=cfg.steps {
         let uniform = states[(step - 1) % states.len()];
-        let s = match allocation {
-            Allocation::MostAmbiguous if step > WARM_ROUNDS * states.len() => {
-                most_ambiguous(&learner, &states, &samples).unwrap_or(uniform)
-            }
-            _ => uniform,
+        let s = if chooses && step > WARM_ROUNDS * states.len() {
+            most_ambiguous(&learner, &states, &samples).unwrap_or(uniform)
+        } else {
+            uniform
         };
         let t = env.sample_at(s, ((samples[s] + s) % n_actions) as u16);
         samples[s] += 1;
@@ -106,28 +106,30 @@ pub fn run_generative(
 }
 
 /// The state under [`AMBIGUOUS_BUDGET`] samples whose type `learner` is least sure of (fewer
-/// samples, then the lower index, break ties); `None` when none is left or the learner has
-/// no types.
+/// samples, then the lower index, break ties); `None` when none is left. `learner` has
+/// types (its [`Learner::type_evidence`] is `Some`).
 fn most_ambiguous(learner: &AnyLearner, states: &[usize], samples: &[usize]) -> Option<usize> {
     let sureness = |s: usize| {
         learner
             .type_evidence(s)
-            .map(|e| e.confidence.min(1.0 - e.novelty))
+            .map_or(f64::INFINITY, |e| e.confidence.min(1.0 - e.novelty))
     };
-    let mut best: Option<(f64, usize, usize)> = None;
-    for &s in states.iter().filter(|&&s| samples[s] < AMBIGUOUS_BUDGET) {
-        let key = (sureness(s)?, samples[s], s);
-        if best.is_none_or(|b| key.0 < b.0 || (key.0 == b.0 && (key.1, key.2) < (b.1, b.2))) {
-            best = Some(key);
-        }
-    }
-    best.map(|b| b.2)
+    states
+        .iter()
+        .copied()
+        .filter(|&s| samples[s] < AMBIGUOUS_BUDGET)
+        .map(|s| (sureness(s), samples[s], s))
+        .min_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))))
+        .map(|(_, _, s)| s)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learners::{l1_known_threshold, ExplorationMode, LearnerParams, OutcomeLikelihood};
+    use crate::envs::GridWorld;
+    use crate::learners::{
+        default_known_threshold, ExplorationMode, LearnerParams, OutcomeLikelihood,
+    };
     use crate::planning::ValueIteration;
 
     fn config(steps: usize) -> RunConfig {
@@ -137,7 +139,7 @@ mod tests {
             epsilon_model: 0.2,
             epsilon_policy: 0.1,
             params: LearnerParams {
-                m: l1_known_threshold(5, 0.5, 0.1),
+                m: default_known_threshold(5),
                 n_types: 3,
                 seed: 0,
                 exploration: ExplorationMode::ModelBonus,

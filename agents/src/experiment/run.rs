@@ -67,6 +67,18 @@ pub struct TypeStability {
     pub changed_updates: usize,
 }
 
+/// The world of `grid` and a fresh `kind` learner for it, as every grid experiment starts
+/// them (the oracle is given the world's true types).
+pub(crate) fn start_grid(
+    kind: LearnerKind,
+    grid: GridConfig,
+    params: &LearnerParams,
+) -> Result<(GridWorld, AnyLearner), RamError> {
+    let env = GridWorld::new(grid)?;
+    let learner = AnyLearner::new(kind, env.spec(), params, Some(env.true_types()))?;
+    Ok((env, learner))
+}
+
 /// Runs `kind` on the grid `grid` for `cfg.steps` steps.
 /// `progress` is called with the number of steps done since its last call, at every evaluation.
 pub fn run_grid(
@@ -75,9 +87,8 @@ pub fn run_grid(
     cfg: &RunConfig,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<RunTrace, RamError> {
-    let mut env = GridWorld::new(grid)?;
+    let (mut env, mut learner) = start_grid(kind, grid, &cfg.params)?;
     let spec = env.spec().clone();
-    let mut learner = AnyLearner::new(kind, &spec, &cfg.params, Some(env.true_types()))?;
     let backup = Backup::new(&spec.ram, &spec.task);
     let n = spec.ram.spec().n_states;
     let mut v_star = vec![0.0; n];

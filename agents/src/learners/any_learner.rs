@@ -29,7 +29,7 @@ pub enum LearnerKind {
     ScRmax,
     /// RAM-Rmax with the true types.
     Oracle,
-    /// SC-Rmax learning the number of types (CRP mixture, [`crate::sc_rmax_auto`]).
+    /// SC-Rmax learning the number of types (CRP mixture, [`crate::learners::ScRmaxAuto`]).
     ScRmaxAuto,
 }
 

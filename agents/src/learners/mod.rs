@@ -18,7 +18,7 @@ mod sc_rmax;
 mod sc_rmax_auto;
 
 pub use any_learner::{AnyLearner, Clusters, LearnerKind, LearnerParams};
-pub use bounds::l1_known_threshold;
+pub use bounds::{default_known_threshold, l1_known_threshold, KNOWN_DELTA, KNOWN_EPSILON};
 pub use exploration::{
     Exploration, ExplorationMode, ExplorationRule, TypeEvidence, NOT_IDENTIFIED,
 };

@@ -16,7 +16,7 @@ fn router_args(args: &ZenohArgs) -> ZenohArgs {
     args
 }
 
-/// Opens a router session (see [`router_args`]).
+/// Opens a router session (with the listen defaults of `router_args`).
 pub async fn open_router(args: &ZenohArgs) -> anyhow::Result<zenoh::Session> {
     router_args(args)
         .open()

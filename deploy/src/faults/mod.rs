@@ -26,7 +26,7 @@
 //!
 //! Faults come in rounds: each round is every kind once, in a seeded random order.
 //!
-//! **The tap.** The tap router's own subscriber feeds a *reference* [`Ingestor`] with every
+//! **The tap.** The tap router's own subscriber feeds a *reference* [`learner::Ingestor`] with every
 //! payload routed: the learner that never crashes. The learner connects to the tap router
 //! only, so whatever reaches the learner has passed the tap: its counts can never exceed the
 //! reference's unless something was counted twice. That is why the router that is killed is
@@ -50,7 +50,7 @@
 //! - *real transitions lost*: the robot's journaled transitions minus its transitions in the
 //!   final counts; must be 0. Journaled: every robot batch the tap saw (the bridge journals
 //!   a batch before it publishes it) and every record in the journal files, read with
-//!   [`Journal`] after each SIGKILL of the bridge (before the restart) and after the drain.
+//!   [`robot_bridge::journal::Journal`] after each SIGKILL of the bridge (before the restart) and after the drain.
 //!   An acknowledged record may be deleted, but only once the learner, behind the tap, had
 //!   it; and reading the files at each kill keeps the check independent of the restarted
 //!   bridge (one that skipped or lost its journal shows up here);

@@ -23,8 +23,8 @@ pub struct LearnerArgs {
     pub agent: LearnerKind,
     /// Known-ness threshold m (samples per state-action, or per type-action for SC-Rmax).
     /// Default: the L1 bound for the environment's outcome count with epsilon 0.5 and delta
-    /// 0.1 (`agents::learners::l1_known_threshold`): 46 on the grid (5 outcomes), 169 on the
-    /// snake (27).
+    /// 0.1 (`agents::learners::default_known_threshold`): 46 on the grid (5 outcomes), 169 on
+    /// the snake (27).
     #[arg(long)]
     pub m: Option<f64>,
     /// SC-Rmax's number of types: `auto` learns it (a Chinese-restaurant prior over types,

@@ -9,7 +9,7 @@ use crate::checkpoint::Checkpoint;
 use crate::curve::Curve;
 use crate::ingest::{IngestConfig, Ingestor};
 use crate::policy_maker::{PolicyMaker, PolicyRequest};
-use agents::learners::{l1_known_threshold, AnyLearner, LearnerKind, LearnerParams};
+use agents::learners::{default_known_threshold, AnyLearner, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use anyhow::Context;
 use keyexprs::runtime::wait_for_stop;
@@ -65,7 +65,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let m = match args.m {
         Some(m) if !(m.is_finite() && m > 0.0) => anyhow::bail!("--m must be positive (got {m})"),
         Some(m) => m,
-        None => l1_known_threshold(spec.ram.spec().n_outcomes, 0.5, 0.1),
+        None => default_known_threshold(spec.ram.spec().n_outcomes),
     };
     let params = LearnerParams {
         m,
