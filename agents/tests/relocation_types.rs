@@ -61,6 +61,7 @@ fn sample(
                         lateral_m: (mean[1] + x[1]) as f32,
                         turn_rad: (mean[2] + x[2]) as f32,
                         wall_contact: wall,
+                        off_cell: false,
                     }),
                 });
             }

@@ -8,8 +8,9 @@
 //!
 //! inside one postcard byte string. `flags` bit 0 says the record carries the body's
 //! continuous [`agents::model::Displacement`] (the three floats, m and rad); bit 1 that the
-//! body touched the wall during it. Every other bit is zero, and so are the floats and bit 1
-//! of a record without a displacement (the grid's). Decoding borrows the payload (no copy, no
+//! body touched the wall during it; bit 2 (schema 3) that it was off its start cell
+//! (`agents::envs::snake::OnCellRule`). Every other bit is zero, and so are the floats and
+//! bits 1 and 2 of a record without a displacement (the grid's). Decoding borrows the payload (no copy, no
 //! allocation per transition) and the learner folds the records straight into its counts.
 use crate::keys::Source;
 use agents::model::{Displacement, RamSpec, Transition};
@@ -18,13 +19,15 @@ use serde::{Deserialize, Serialize, Serializer};
 use std::borrow::Cow;
 use std::fmt;
 
-/// Bytes per packed transition (schema 2; schema 1 had 12, without the displacement).
+/// Bytes per packed transition (schemas 2 and 3; schema 1 had 12, without the displacement).
 pub const TRANSITION_BYTES: usize = 25;
 
 /// `flags` bit: the record carries a displacement.
 const HAS_DISPLACEMENT: u8 = 1;
 /// `flags` bit: the body touched the wall during the primitive.
 const WALL_CONTACT: u8 = 2;
+/// `flags` bit: less of the body than the on-cell rule asks lay over the start cell.
+const OFF_CELL: u8 = 4;
 
 /// A batch of transitions from one worker run, numbered for de-duplication and acks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -148,7 +151,9 @@ impl<'a> PackedTransitions<'a> {
         buf.extend_from_slice(&t.reward.to_le_bytes());
         let (flags, d) = match t.displacement {
             Some(d) => (
-                HAS_DISPLACEMENT | if d.wall_contact { WALL_CONTACT } else { 0 },
+                HAS_DISPLACEMENT
+                    | if d.wall_contact { WALL_CONTACT } else { 0 }
+                    | if d.off_cell { OFF_CELL } else { 0 },
                 d.components(),
             ),
             None => (0, [0.0; 3]),
@@ -203,7 +208,7 @@ impl<'a> PackedTransitions<'a> {
                 & ((action as usize) < a)
                 & ((outcome as usize) < o)
                 & reward.is_finite()
-                & (flags & !(HAS_DISPLACEMENT | WALL_CONTACT) == 0)
+                & (flags & !(HAS_DISPLACEMENT | WALL_CONTACT | OFF_CELL) == 0)
                 & ((has & bounded) | blank)
         })
     }
@@ -216,7 +221,7 @@ fn floats(r: &[u8]) -> [f32; 3] {
     [f(13), f(17), f(21)]
 }
 
-/// One record back into a transition (flags beyond the two defined are not looked at here:
+/// One record back into a transition (flags beyond the three defined are not looked at here:
 /// [`PackedTransitions::all_valid`] refuses them).
 #[inline(always)]
 fn unpack(r: &[u8]) -> Transition {
@@ -232,6 +237,7 @@ fn unpack(r: &[u8]) -> Transition {
             lateral_m,
             turn_rad,
             wall_contact: flags & WALL_CONTACT != 0,
+            off_cell: flags & OFF_CELL != 0,
         }),
     }
 }
@@ -350,6 +356,7 @@ mod tests {
                 lateral_m: -0.05,
                 turn_rad: 0.3,
                 wall_contact: true,
+                off_cell: true,
             }),
             ..good
         };
@@ -405,13 +412,14 @@ mod tests {
             edit(&mut r);
             PackedTransitions(Cow::Owned(r)).all_valid(&spec)
         };
-        // An unknown flag bit; a wall bit without a displacement; floats without one.
-        assert!(!with(|r| r[12] = 4));
+        // An unknown flag bit; a wall or off-cell bit without a displacement; floats without one.
+        assert!(!with(|r| r[12] = 8));
         assert!(!with(|r| r[12] = WALL_CONTACT));
+        assert!(!with(|r| r[12] = OFF_CELL));
         assert!(!with(|r| r[13..17].copy_from_slice(&0.1f32.to_le_bytes())));
         // With the displacement bit the same floats are a displacement.
         assert!(with(|r| {
-            r[12] = HAS_DISPLACEMENT | WALL_CONTACT;
+            r[12] = HAS_DISPLACEMENT | WALL_CONTACT | OFF_CELL;
             r[13..17].copy_from_slice(&0.1f32.to_le_bytes());
         }));
     }

@@ -8,18 +8,20 @@ use thiserror::Error;
 
 /// The schema version of every message on the `v1` keys. Version 2 added the body's
 /// displacement and the wall-contact flag to every packed transition
-/// ([`crate::TRANSITION_BYTES`]); a version-1 payload is refused as [`CodecError::WrongSchema`].
-pub const SCHEMA_VERSION: u16 = 2;
+/// ([`crate::TRANSITION_BYTES`]); version 3 the off-cell flag. A payload of another version
+/// is refused as [`CodecError::WrongSchema`] (a journaled batch is upgraded first:
+/// [`crate::upgrade_batch`]).
+pub const SCHEMA_VERSION: u16 = 3;
 
 /// Encoding string of [`TransitionBatch`] payloads.
 pub const TRANSITIONS_ENCODING: &str =
-    "application/octet-stream;snake-rl/TransitionBatch/postcard/v2";
+    "application/octet-stream;snake-rl/TransitionBatch/postcard/v3";
 /// Encoding string of postcard [`Policy`] payloads.
-pub const POLICY_ENCODING: &str = "application/octet-stream;snake-rl/Policy/postcard/v2";
+pub const POLICY_ENCODING: &str = "application/octet-stream;snake-rl/Policy/postcard/v3";
 /// Encoding string of [`Ack`] payloads.
-pub const ACK_ENCODING: &str = "application/octet-stream;snake-rl/Ack/postcard/v2";
+pub const ACK_ENCODING: &str = "application/octet-stream;snake-rl/Ack/postcard/v3";
 /// Encoding string of the JSON policy (`policy/latest?format=json`).
-pub const POLICY_JSON_ENCODING: &str = "application/json;snake-rl/Policy/v2";
+pub const POLICY_JSON_ENCODING: &str = "application/json;snake-rl/Policy/v3";
 /// Encoding string of the JSON stats.
 pub const STATS_ENCODING: &str = "application/json;snake-rl/Stats/v1";
 
@@ -142,14 +144,22 @@ mod tests {
 
     fn transition() -> impl Strategy<Value = Transition> {
         let displacement = proptest::option::of(
-            (-10f32..10.0, -10f32..10.0, -3.1f32..3.1, any::<bool>()).prop_map(
-                |(forward_m, lateral_m, turn_rad, wall_contact)| Displacement {
-                    forward_m,
-                    lateral_m,
-                    turn_rad,
-                    wall_contact,
-                },
-            ),
+            (
+                -10f32..10.0,
+                -10f32..10.0,
+                -3.1f32..3.1,
+                any::<bool>(),
+                any::<bool>(),
+            )
+                .prop_map(
+                    |(forward_m, lateral_m, turn_rad, wall_contact, off_cell)| Displacement {
+                        forward_m,
+                        lateral_m,
+                        turn_rad,
+                        wall_contact,
+                        off_cell,
+                    },
+                ),
         );
         (
             any::<u32>(),
@@ -172,16 +182,18 @@ mod tests {
     #[test]
     fn wrong_schema_is_told_apart_from_garbage() {
         let mut b = batch(&[], "w", 0);
-        // A batch of the schema before the displacement was added.
-        b.schema_version = 1;
-        let bytes = encode(&b).unwrap();
-        assert_eq!(
-            decode::<TransitionBatch>(&bytes),
-            Err(CodecError::WrongSchema {
-                got: 1,
-                expected: 2
-            })
-        );
+        // Batches of the schemas before the displacement and the off-cell flag.
+        for old in [1, 2] {
+            b.schema_version = old;
+            let bytes = encode(&b).unwrap();
+            assert_eq!(
+                decode::<TransitionBatch>(&bytes),
+                Err(CodecError::WrongSchema {
+                    got: old,
+                    expected: 3
+                })
+            );
+        }
         assert!(matches!(
             decode::<TransitionBatch>(&[]),
             Err(CodecError::Malformed(_))

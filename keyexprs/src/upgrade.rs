@@ -2,7 +2,9 @@
 //! keeps unacknowledged batches across a software upgrade, and they must reach a learner of
 //! the current schema rather than be refused or lost.
 //!
-//! Schema 1 differs from schema 2 only in the packed record: 12 bytes,
+//! Schema 3 differs from schema 2 only in a flag bit that schema 2 left zero (off-cell), so a
+//! schema-2 batch upgrades by its version alone. Schema 1 differs from schema 2 in the packed
+//! record: 12 bytes,
 //! `state u32 | action u16 | outcome u16 | reward f32`, with no displacement. Upgrading keeps
 //! every header field (fleet, env hash, source, worker, run id, sequence numbers, policy
 //! version) and every transition, with `displacement: None`.
@@ -46,11 +48,17 @@ pub struct TransitionBatchV1<'a> {
 }
 
 /// `bytes` as a batch of the current schema: borrowed unchanged if it is of the current
-/// schema (not decoded here: the caller decodes it), converted if it is of schema 1, and an
-/// error otherwise (another version, or a schema-1 payload that is not a batch).
+/// schema (not decoded here: the caller decodes it), converted if it is of schema 1 or 2,
+/// and an error otherwise (another version, or a schema-1 payload that is not a batch).
 pub fn upgrade_batch(bytes: &[u8]) -> Result<Cow<'_, [u8]>, CodecError> {
     match schema_version(bytes)? {
         SCHEMA_VERSION => return Ok(Cow::Borrowed(bytes)),
+        // Versions 2 and 3 are both the one-byte varint that starts the payload.
+        2 => {
+            let mut up = bytes.to_vec();
+            up[0] = SCHEMA_VERSION as u8;
+            return Ok(Cow::Owned(up));
+        }
         1 => {}
         got => {
             return Err(CodecError::WrongSchema {
@@ -144,6 +152,42 @@ mod tests {
         assert_eq!(numbers, (7, 3, 2, 5));
         // A current batch passes unchanged.
         assert_eq!(upgrade_batch(&up).unwrap(), Cow::Borrowed(&up[..]));
+    }
+
+    #[test]
+    fn a_schema_2_batch_upgrades_by_its_version() {
+        let moved = Transition {
+            displacement: Some(agents::model::Displacement {
+                forward_m: 0.2,
+                lateral_m: -0.01,
+                turn_rad: 0.3,
+                wall_contact: true,
+                off_cell: false,
+            }),
+            ..Transition::discrete(5, 1, 2, 0.5)
+        };
+        let ts = [moved, Transition::discrete(1, 0, 26, 1.0)];
+        let batch = TransitionBatch {
+            schema_version: SCHEMA_VERSION,
+            fleet: "f".into(),
+            env_hash: 9,
+            source: Source::Real,
+            worker_id: "pi".into(),
+            run_id: 7,
+            seq: 3,
+            low_water: 2,
+            policy_version: 5,
+            transitions: PackedTransitions::from_transitions(&ts),
+        };
+        let mut v2 = encode(&batch).unwrap();
+        v2[0] = 2;
+        assert!(matches!(
+            decode::<TransitionBatch>(&v2),
+            Err(CodecError::WrongSchema { got: 2, .. })
+        ));
+        let up = upgrade_batch(&v2).unwrap();
+        let b: TransitionBatch = decode(&up).unwrap();
+        assert_eq!(b, batch);
     }
 
     #[test]

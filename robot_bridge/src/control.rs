@@ -340,7 +340,12 @@ impl Controller {
     fn finish(&mut self, run: Running, after: Pose2) {
         let next = self.discretise(after);
         let near_wall = run.near_wall || self.near_wall(after);
-        let displacement = run.start.displacement_to(after, near_wall);
+        let mut displacement = run.start.displacement_to(after, near_wall);
+        displacement.off_cell =
+            self.p
+                .mdp
+                .on_cell
+                .off_cell(self.p.mdp.grid, self.p.mdp.cell_m, run.start, after);
         let (outcome, _saturated) =
             self.p
                 .mdp

@@ -2,7 +2,7 @@
 //! and the discretisation of a pose, all from the task part of the sim config
 //! (`agents::envs::snake`), so the Pi build links no physics.
 
-use agents::envs::snake::{PrimitiveSet, SnakeGrid, SnakeTaskConfig};
+use agents::envs::snake::{OnCellRule, PrimitiveSet, SnakeGrid, SnakeTaskConfig};
 use agents::model::{EnvSpec, StateId};
 use std::path::Path;
 
@@ -19,6 +19,8 @@ pub struct RobotMdp {
     pub cell_m: f64,
     /// The actions.
     pub primitives: PrimitiveSet,
+    /// When a relocation is evidence of its start cell's terrain.
+    pub on_cell: OnCellRule,
 }
 
 impl RobotMdp {
@@ -35,6 +37,7 @@ impl RobotMdp {
             grid: task.grid,
             cell_m: task.cell_m,
             primitives: task.mdp.primitives.clone(),
+            on_cell: task.mdp.on_cell,
         }
     }
 

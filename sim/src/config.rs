@@ -206,8 +206,12 @@ pub struct TerrainConfig {
     pub nx: usize,
     /// Cells along y. Default 8.
     pub ny: usize,
-    /// Cell side, m. Default 0.5: about the body length, and about what the fastest
-    /// primitive covers in one hold on carpet (so most relocations are at most one cell).
+    /// Cell side, m. Default 1.0: twice the body's 0.48 m, so that a relocation starting
+    /// in a cell is mostly made on that cell's terrain (`agents::envs::snake::OnCellRule`
+    /// keeps the rest out of the type likelihood). With 0.5 m cells the body straddles two
+    /// cells in most relocations, and `snake-types` recovered no map (ARI 0.45 to 0.62,
+    /// `docs/snake_types.md`). The fastest primitive still covers at most about half a cell
+    /// per hold on carpet, so every relocation stays within one cell of its start.
     pub cell_m: f64,
     /// The layout. Default a seeded map with 6 patches.
     pub layout: LayoutSource,
@@ -220,7 +224,7 @@ impl Default for TerrainConfig {
         TerrainConfig {
             nx: 8,
             ny: 8,
-            cell_m: 0.5,
+            cell_m: 1.0,
             layout: LayoutSource::Seeded {
                 seed: 7,
                 patches: 6,

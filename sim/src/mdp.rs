@@ -181,8 +181,12 @@ impl MultiSnakeMdp {
         let s = self.states[k];
         let snake = self.world.snake(k);
         let pose = snake.pose(self.world.physics());
-        let displacement = start.displacement_to(pose, snake.touched_wall());
         let terrain = Arc::clone(self.world.terrain(k));
+        let mut displacement = start.displacement_to(pose, snake.touched_wall());
+        displacement.off_cell = cfg
+            .mdp
+            .on_cell
+            .off_cell(self.grid, terrain.cell_m(), start, pose);
         let next = self.grid.discretise(terrain.cell_m(), pose);
         let (outcome, saturated) = self.grid.observe(s, next, displacement.turn_rad as f64);
         self.stats.transitions += 1;

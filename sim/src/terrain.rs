@@ -295,7 +295,11 @@ mod tests {
 
     #[test]
     fn walls_push_back_only_outside() {
-        let t = Terrain::uniform(&TerrainConfig::default(), TerrainType::Carpet);
+        let half_metre = TerrainConfig {
+            cell_m: 0.5,
+            ..TerrainConfig::default()
+        };
+        let t = Terrain::uniform(&half_metre, TerrainType::Carpet);
         assert_eq!(t.wall_force([1.0, 1.0], [5.0, -5.0], 0.1, 0.01), [0.0, 0.0]);
         let f = t.wall_force([-0.01, 4.01], [-0.2, 0.0], 0.1, 0.01);
         assert!(f[0] > 0.0 && f[1] < 0.0, "{f:?}");
@@ -305,7 +309,11 @@ mod tests {
 
     #[test]
     fn points_outside_clamp_to_the_edge_cells() {
-        let t = Terrain::uniform(&TerrainConfig::default(), TerrainType::Carpet);
+        let half_metre = TerrainConfig {
+            cell_m: 0.5,
+            ..TerrainConfig::default()
+        };
+        let t = Terrain::uniform(&half_metre, TerrainType::Carpet);
         assert_eq!(t.cell_of(-1.0, 0.6), (0, 1));
         assert_eq!(t.cell_of(100.0, 3.99), (7, 7));
     }

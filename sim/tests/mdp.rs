@@ -228,11 +228,14 @@ fn smooth_floor_outcomes_differ_from_carpet() {
 }
 
 /// Every transition carries the body's displacement over its own primitive, in the start
-/// pose's frame, and the wall flag tells a snake pressing into the arena's wall from one in
-/// the middle.
+/// pose's frame; the off-cell flag is the task's on-cell rule applied to the start and end
+/// poses; and the wall flag tells a snake pressing into the arena's wall from one in the
+/// middle.
 #[test]
 fn transitions_carry_the_displacement_and_wall_contact() {
+    let task = SimConfig::default().task();
     let mut b = MultiSnakeMdp::new(SimConfig::default(), 11, 6).unwrap();
+    let mut off_cell = [0usize; 2];
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let pose = |b: &MultiSnakeMdp, k: usize| b.world().snake(k).pose(b.world().physics());
     let mut moved = 0.0f32;
@@ -248,6 +251,8 @@ fn transitions_carry_the_displacement_and_wall_contact() {
                 continue;
             }
             let want = before[k].displacement_to(pose(&b, k), d.wall_contact);
+            assert_eq!(d.off_cell, task.off_cell(before[k], pose(&b, k)), "{d:?}");
+            off_cell[d.off_cell as usize] += 1;
             for (got, want) in d.components().iter().zip(want.components()) {
                 assert!((got - want).abs() < 1e-5, "{d:?} vs {want:?}");
             }
@@ -255,6 +260,10 @@ fn transitions_carry_the_displacement_and_wall_contact() {
         }
     }
     assert!(moved > 0.05, "no snake moved more than {moved} m");
+    assert!(
+        off_cell[0] > 0 && off_cell[1] > 0,
+        "on / off cell: {off_cell:?}"
+    );
 
     let touched = |start_cell: [usize; 2], start_heading: usize| {
         let mut cfg = SimConfig::default();

@@ -23,6 +23,10 @@ pub struct Displacement {
     /// Whether the body touched the arena's wall during the primitive: such a displacement
     /// tells of the wall, not of the terrain.
     pub wall_contact: bool,
+    /// Whether less of the body than the on-cell rule asks lay over the start cell
+    /// (`agents::envs::snake::OnCellRule`): such a displacement is partly made on a
+    /// neighbouring cell's terrain. Set by the sender; `false` from [`Self::between`].
+    pub off_cell: bool,
 }
 
 impl Displacement {
@@ -41,7 +45,14 @@ impl Displacement {
             lateral_m: (-sin * dx + cos * dy) as f32,
             turn_rad: turn as f32,
             wall_contact,
+            off_cell: false,
         }
+    }
+
+    /// Whether the displacement tells of its start cell's terrain: neither a wall contact
+    /// nor off-cell. Only such displacements enter the type likelihood.
+    pub fn is_terrain_evidence(&self) -> bool {
+        !self.wall_contact && !self.off_cell
     }
 
     /// The three components `[forward, lateral, turn]`.

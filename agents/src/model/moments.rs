@@ -116,10 +116,11 @@ impl MomentTable {
         &self.m[s * self.n_actions..(s + 1) * self.n_actions]
     }
 
-    /// Folds a displacement of `(s, a)` with weight `w`, unless it touched the wall.
+    /// Folds a displacement of `(s, a)` with weight `w`, unless it is not terrain evidence
+    /// ([`Displacement::is_terrain_evidence`]: a wall contact, or off its start cell).
     /// Indices were checked by the caller ([`crate::model::CountTable::observe`]).
     pub fn observe(&mut self, s: usize, a: usize, d: &Displacement, w: f64) {
-        if d.wall_contact {
+        if !d.is_terrain_evidence() {
             return;
         }
         let x = d.components().map(f64::from);
@@ -189,7 +190,7 @@ mod tests {
     }
 
     #[test]
-    fn wall_contacts_stay_out_of_the_moments() {
+    fn wall_contacts_and_off_cell_relocations_stay_out_of_the_moments() {
         let spec = RamSpec {
             n_states: 2,
             n_actions: 2,
@@ -206,6 +207,15 @@ mod tests {
             1,
             &Displacement {
                 wall_contact: true,
+                ..d
+            },
+            1.0,
+        );
+        t.observe(
+            1,
+            1,
+            &Displacement {
+                off_cell: true,
                 ..d
             },
             1.0,

@@ -168,3 +168,26 @@ fn batches_of_the_previous_schema_are_upgraded_not_lost() {
     assert_eq!(j.unacked_transitions(), 0);
     fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A journal written by a schema-2 bridge (before the off-cell flag): its unacknowledged
+/// batches are resent in the current schema, byte for byte apart from the version.
+#[test]
+fn batches_of_schema_2_are_upgraded_not_lost() {
+    let dir = tmp("upgrade-2");
+    let mut v2 = batch_bytes(5, 0, 3);
+    assert_eq!(v2[0], SCHEMA_VERSION as u8);
+    v2[0] = 2;
+    let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+    j.append(5, 0, 3, &v2).unwrap();
+    drop(j);
+    let mut j = Journal::open(&dir, 1 << 20, 1024, true).unwrap();
+    assert_eq!(
+        (j.counters.recovered_batches, j.counters.upgraded_batches),
+        (1, 1)
+    );
+    let due = j.due(Instant::now(), Duration::from_secs(1000));
+    assert_eq!(due, [batch_bytes(5, 0, 3)]);
+    j.ack(&ack(5, 0)).unwrap();
+    assert_eq!(j.unacked_transitions(), 0);
+    fs::remove_dir_all(&dir).unwrap();
+}

@@ -11,10 +11,12 @@
 
 mod gait;
 mod geometry;
+mod on_cell;
 mod relocation;
 mod task;
 
 pub use gait::{duty_cycle, duty_cycles, GaitParams, MotionPrimitive, PrimitiveSet, N_LINKS};
 pub use geometry::{CellState, Pose2, SnakeGrid, HEADING_SECTORS};
+pub use on_cell::{OnCellRule, CHORD_POINTS};
 pub use relocation::{Relocation, N_OUTCOMES};
 pub use task::{read_config_file, ConfigError, MdpConfig, SnakeTaskConfig};

@@ -5,7 +5,8 @@
 //! full `SimConfig` holds the same sections and validates them with the same rules.
 
 use super::gait::PrimitiveSet;
-use super::geometry::{CellState, SnakeGrid, HEADING_SECTORS};
+use super::geometry::{CellState, Pose2, SnakeGrid, HEADING_SECTORS};
+use super::on_cell::OnCellRule;
 use crate::model::{EnvSpec, StateId, Task};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -80,6 +81,8 @@ pub struct MdpConfig {
     pub step_reward: f64,
     /// Discount factor.
     pub gamma: f64,
+    /// When a relocation is evidence of its start cell's terrain ([`OnCellRule`]).
+    pub on_cell: OnCellRule,
 }
 
 impl Default for MdpConfig {
@@ -95,6 +98,7 @@ impl Default for MdpConfig {
             hazard_reward: -0.5,
             step_reward: -0.01,
             gamma: 0.95,
+            on_cell: OnCellRule::default(),
         }
     }
 }
@@ -132,7 +136,7 @@ impl MdpConfig {
         if self.start_heading >= HEADING_SECTORS {
             return Err(invalid("mdp.start_heading must be 0..4"));
         }
-        Ok(())
+        self.on_cell.validate().map_err(invalid)
     }
 }
 
@@ -179,11 +183,12 @@ impl Default for GridSection {
 }
 
 impl Default for SnakeTaskConfig {
-    /// The built-in 8 x 8 grid of 0.5 m cells and [`MdpConfig::default`].
+    /// The built-in 8 x 8 grid of 1 m cells and [`MdpConfig::default`] (the cell size is
+    /// explained at `sim::config::TerrainConfig::cell_m`).
     fn default() -> Self {
         SnakeTaskConfig {
             grid: SnakeGrid { nx: 8, ny: 8 },
-            cell_m: 0.5,
+            cell_m: 1.0,
             mdp: MdpConfig::default(),
         }
     }
@@ -211,6 +216,14 @@ impl SnakeTaskConfig {
             || Ok(Self::default()),
             |p| read_config_file(p, Self::from_json),
         )
+    }
+
+    /// Whether the relocation from `start` to `end` is off its start cell
+    /// ([`OnCellRule::off_cell`] with this grid and `mdp.on_cell`).
+    pub fn off_cell(&self, start: Pose2, end: Pose2) -> bool {
+        self.mdp
+            .on_cell
+            .off_cell(self.grid, self.cell_m, start, end)
     }
 
     /// Rejects a non-positive cell size and everything [`MdpConfig::validate`] rejects.

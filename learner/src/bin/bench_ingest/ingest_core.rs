@@ -54,6 +54,7 @@ fn relocation_batches(spec: &EnvSpec, n: usize) -> Vec<PackedTransitions<'static
                         lateral_m: 0.005 * (i % 11) as f32 - 0.025,
                         turn_rad: 0.05 * (i % 13) as f32 - 0.3,
                         wall_contact: false,
+                        off_cell: false,
                     }),
                 });
                 i += 1;
