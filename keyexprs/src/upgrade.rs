@@ -167,18 +167,14 @@ mod tests {
             ..Transition::discrete(5, 1, 2, 0.5)
         };
         let ts = [moved, Transition::discrete(1, 0, 26, 1.0)];
-        let batch = TransitionBatch {
-            schema_version: SCHEMA_VERSION,
+        let stamp = crate::BatchStamp {
             fleet: "f".into(),
             env_hash: 9,
             source: Source::Real,
             worker_id: "pi".into(),
             run_id: 7,
-            seq: 3,
-            low_water: 2,
-            policy_version: 5,
-            transitions: PackedTransitions::from_transitions(&ts),
         };
+        let batch = stamp.batch(3, 2, 5, PackedTransitions::from_transitions(&ts));
         let mut v2 = encode(&batch).unwrap();
         v2[0] = 2;
         assert!(matches!(
