@@ -340,12 +340,10 @@ impl Controller {
     fn finish(&mut self, run: Running, after: Pose2) {
         let next = self.discretise(after);
         let near_wall = run.near_wall || self.near_wall(after);
-        let mut displacement = run.start.displacement_to(after, near_wall);
-        displacement.off_cell =
-            self.p
-                .mdp
-                .on_cell
-                .off_cell(self.p.mdp.grid, self.p.mdp.cell_m, run.start, after);
+        let mdp = &self.p.mdp;
+        let displacement =
+            mdp.on_cell
+                .displacement((mdp.grid, mdp.cell_m), run.start, after, near_wall);
         let (outcome, _saturated) =
             self.p
                 .mdp

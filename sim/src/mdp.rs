@@ -182,11 +182,12 @@ impl MultiSnakeMdp {
         let snake = self.world.snake(k);
         let pose = snake.pose(self.world.physics());
         let terrain = Arc::clone(self.world.terrain(k));
-        let mut displacement = start.displacement_to(pose, snake.touched_wall());
-        displacement.off_cell = cfg
-            .mdp
-            .on_cell
-            .off_cell(self.grid, terrain.cell_m(), start, pose);
+        let displacement = cfg.mdp.on_cell.displacement(
+            (self.grid, terrain.cell_m()),
+            start,
+            pose,
+            snake.touched_wall(),
+        );
         let next = self.grid.discretise(terrain.cell_m(), pose);
         let (outcome, saturated) = self.grid.observe(s, next, displacement.turn_rad as f64);
         self.stats.transitions += 1;

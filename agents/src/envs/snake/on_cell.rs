@@ -19,6 +19,7 @@
 //! it, and out of the type likelihood, as a wall contact does.
 
 use super::geometry::{Pose2, SnakeGrid};
+use crate::model::Displacement;
 use serde::{Deserialize, Serialize};
 
 /// Points sampled along the body's chord at each pose.
@@ -70,8 +71,7 @@ impl OnCellRule {
     pub fn share(&self, grid: SnakeGrid, cell_m: f64, start: Pose2, end: Pose2) -> f64 {
         let cell = grid.cell_of(cell_m, start.x, start.y);
         let on = |x: f64, y: f64| {
-            let inside = (0.0..grid.nx as f64 * cell_m).contains(&x)
-                && (0.0..grid.ny as f64 * cell_m).contains(&y);
+            let inside = grid.wall_clearance(cell_m, Pose2 { x, y, theta: 0.0 }) > 0.0;
             inside && grid.cell_of(cell_m, x, y) == cell
         };
         let mut hits = 0;
@@ -88,6 +88,21 @@ impl OnCellRule {
     /// `off_cell`: whether less than `min_share` of the body lay over the start cell.
     pub fn off_cell(&self, grid: SnakeGrid, cell_m: f64, start: Pose2, end: Pose2) -> bool {
         self.share(grid, cell_m, start, end) < self.min_share
+    }
+
+    /// The displacement from `start` to `end` ([`Pose2::displacement_to`]) with both of its
+    /// flags: `wall_contact` as the sender measured it, `off_cell` by this rule.
+    pub fn displacement(
+        &self,
+        (grid, cell_m): (SnakeGrid, f64),
+        start: Pose2,
+        end: Pose2,
+        wall_contact: bool,
+    ) -> Displacement {
+        Displacement {
+            off_cell: self.off_cell(grid, cell_m, start, end),
+            ..start.displacement_to(end, wall_contact)
+        }
     }
 }
 
