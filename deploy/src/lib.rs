@@ -1,7 +1,8 @@
 //! # deploy: snakectl, the fault suite and the deployment files
 //!
+//! - [`acl`]: the access-control list of a fleet, node by node (`snakectl acl`).
 //! - [`cmd`]: the `snakectl` subcommands, one file each (`up`, `watch`, `status`, `top`,
-//!   `router`, `record`, `replay`, `render`, `faults`, and `learner`, `sim-worker`,
+//!   `acl`, `router`, `record`, `replay`, `render`, `faults`, and `learner`, `sim-worker`,
 //!   `robot-bridge` running those crates' nodes).
 //! - [`faults`]: the fault suite (its cluster, the tap, the hostile floods, the cut proxy,
 //!   the report).
@@ -10,6 +11,7 @@
 //! The Zenoh configs for real deployments (router, peer, client, access control) are in
 //! `deploy/`.
 
+pub mod acl;
 pub mod cmd;
 pub mod faults;
 pub mod snakelog;

@@ -1,8 +1,9 @@
-//! The shipped mutual-TLS configs (deploy/acl/router-tls.json5, client-tls.json5) with a
+//! The mutual-TLS router config `snakectl acl --link tls` writes and the shipped client
+//! config (deploy/acl/client-tls.json5) with a
 //! throwaway CA, certificates and passwords made at run time: a real `snakectl router`
 //! process on `tls/127.0.0.1:PORT`, a real learner and sim worker that reach it only through
 //! their TLS client configs, and in-test sessions of several identities. A role is granted
-//! only to a certificate of the lab CA whose common name and username both name it; a
+//! only to a certificate of the lab CA whose common name and username both are its node id; a
 //! certificate of another CA, no certificate, or plain tcp gets no session at all.
 
 mod common;
@@ -146,43 +147,6 @@ async fn policy_versions(sub: &PolicySubscriber, wait: Duration) -> Vec<u64> {
 type PolicySubscriber =
     zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
 
-/// `access_control/<item>` of a shipped config, as JSON.
-fn acl_item(file: &str, item: &str) -> serde_json::Value {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
-    let config = zenoh::Config::from_file(&path).unwrap();
-    serde_json::from_str(&config.get_json(&format!("access_control/{item}")).unwrap()).unwrap()
-}
-
-#[test]
-fn the_tls_router_enforces_the_tcp_routers_list() {
-    let (tcp, tls) = ("acl/router.json5", "acl/router-tls.json5");
-    for item in ["enabled", "default_permission", "rules", "policies"] {
-        assert_eq!(
-            acl_item(tcp, item),
-            acl_item(tls, item),
-            "access_control/{item} of {tls} differs from {tcp}'s"
-        );
-    }
-    let rules = acl_item(tcp, "rules");
-    assert!(rules.as_array().is_some_and(|r| r.len() > 10), "{rules}");
-    // The same subjects, each also bound to the certificate common name of its role.
-    let (tcp_subjects, tls_subjects) = (acl_item(tcp, "subjects"), acl_item(tls, "subjects"));
-    let (tcp_subjects, tls_subjects) = (
-        tcp_subjects.as_array().unwrap(),
-        tls_subjects.as_array().unwrap(),
-    );
-    assert_eq!(tcp_subjects.len(), tls_subjects.len());
-    for (a, b) in tcp_subjects.iter().zip(tls_subjects) {
-        assert_eq!(a["id"], b["id"]);
-        assert_eq!(a["usernames"], b["usernames"]);
-        assert_eq!(
-            b["cert_common_names"], a["usernames"],
-            "subject {}: the certificate must name the user's role",
-            a["id"]
-        );
-    }
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     let rig = Lab::new("tls", "acl-tls");
@@ -199,18 +163,18 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
         "router",
     );
     let client = ExtendedKeyUsagePurpose::ClientAuth;
-    let certs: Vec<(&str, CertFiles)> = ["learner", "sim", "watcher"]
+    let certs: Vec<(&str, CertFiles)> = ["learner", "w0", "control", "watcher"]
         .into_iter()
-        .map(|role| (role, lab.issue(role, &[], client.clone(), &dir, role)))
+        .map(|node| (node, lab.issue(node, &[], client.clone(), &dir, node)))
         .collect();
-    let cert = |role: &str| &certs.iter().find(|(r, _)| *r == role).unwrap().1;
-    let user = |role: &'static str| (role, creds.password(role));
-    let config = |name: &str, role: &'static str| {
-        client_config(&dir, name, port, user(role), &ca, cert(role))
+    let cert = |node: &str| &certs.iter().find(|(r, _)| *r == node).unwrap().1;
+    let user = |node: &'static str| (node, creds.password(node));
+    let config = |name: &str, node: &'static str| {
+        client_config(&dir, name, port, user(node), &ca, cert(node))
     };
 
     let _router = rig.start_router(
-        "acl/router-tls.json5",
+        FLEET,
         &[
             ("CA_FILE", &ca.display().to_string()),
             ("ROUTER_CERT_FILE", &router_cert.cert.display().to_string()),
@@ -222,7 +186,7 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     // reach the learner, whose policies reach the watcher through policy/latest.
     let watcher = open(&config("watcher", "watcher")).await.unwrap();
     let c = Cluster::around(FLEET, endpoint.clone(), watcher);
-    let sim_cfg = config("sim", "sim");
+    let sim_cfg = config("w0", "w0");
     let (mut learner, mut w0) =
         start_learner_and_worker(&c, &config("learner", "learner"), &sim_cfg).await;
 
@@ -264,13 +228,13 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     // publish policies and transitions they may not; so does a client holding the learner's
     // password but the watcher's certificate (it matches no subject: everything is denied).
     let keys = FleetKeys::new(FLEET).unwrap();
-    let sim = open(&config("sim-session", "sim")).await.unwrap();
+    let sim = open(&config("control", "control")).await.unwrap();
     let mixed_cfg = client_config(&dir, "mixed", port, user("learner"), &ca, cert("watcher"));
     let mixed = open(&mixed_cfg).await.unwrap();
     let learner_user = open(&config("learner-session", "learner")).await.unwrap();
     // Every policy a sim-role subscriber is handed (the worker reports only those it
     // switches to, and may skip one superseded at once).
-    let sim_reader = open(&config("sim-reader", "sim")).await.unwrap();
+    let sim_reader = open(&config("control-reader", "control")).await.unwrap();
     let sim_sub = sim_reader.declare_subscriber(keys.policy()).await.unwrap();
     // Nor is it handed policies (another session: a session's own puts reach its own
     // subscribers without the router).
@@ -323,6 +287,7 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
         &mut learner,
         &mut w0,
         &["intruder", "intruder2", "intruder3"],
+        0,
     );
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&c.dir);

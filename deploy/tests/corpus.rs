@@ -4,8 +4,8 @@
 //! hostile payload is refused with the right kind and leaves the counts untouched.
 
 use agents::model::Transition;
-use deploy::faults::Hostile;
-use keyexprs::{encode, BatchStamp, PackedTransitions, Source};
+use deploy::faults::{Hostile, CORPUS_SENDER};
+use keyexprs::{encode, BatchStamp, FleetKeys, PackedTransitions, Source};
 use learner::{IngestConfig, Ingestor, Reject};
 use proptest::prelude::*;
 use std::path::PathBuf;
@@ -17,6 +17,20 @@ fn ingestor() -> Ingestor {
         env_hash: t.env_hash,
         spec: t.spec,
     })
+}
+
+/// The key of `(source, worker)` in the suite's fleet.
+fn key_of((source, worker): (Source, &str)) -> String {
+    let t = deploy::faults::target().unwrap();
+    FleetKeys::new(&t.fleet)
+        .unwrap()
+        .transitions(source, worker)
+        .unwrap()
+}
+
+/// The key [`valid_batch`]es come from.
+fn w0() -> String {
+    key_of((Source::Sim, "w0"))
 }
 
 fn corpus() -> Vec<(String, Vec<u8>)> {
@@ -66,12 +80,13 @@ fn every_corpus_payload_is_refused_with_its_kind() {
         "the corpus is incomplete"
     );
     let mut ing = ingestor();
+    let key = key_of(CORPUS_SENDER);
     for (name, bytes) in &files {
         let kind = Hostile::ALL
             .into_iter()
             .find(|k| name.starts_with(&format!("{}-", k.name())))
             .unwrap_or_else(|| panic!("unknown corpus file {name}"));
-        let err = ing.ingest(bytes).expect_err(name);
+        let err = ing.ingest(&key, bytes).expect_err(name);
         let ok = match kind {
             Hostile::WrongSchema => matches!(err, Reject::WrongSchema { .. }),
             Hostile::WrongEnvHash => matches!(err, Reject::WrongEnvHash { .. }),
@@ -79,8 +94,13 @@ fn every_corpus_payload_is_refused_with_its_kind() {
             Hostile::OutOfRange
             | Hostile::NanReward
             | Hostile::BadDisplacement
-            | Hostile::BadWorkerId => {
+            | Hostile::BadWorkerId
+            | Hostile::LowWaterJump
+            | Hostile::SeqMax => {
                 matches!(err, Reject::Invalid { .. })
+            }
+            Hostile::SourceSpoof | Hostile::Impersonation => {
+                matches!(err, Reject::KeyMismatch { .. })
             }
             Hostile::Garbage | Hostile::Truncated | Hostile::Oversize => {
                 matches!(err, Reject::Malformed(_) | Reject::WrongSchema { .. })
@@ -104,7 +124,11 @@ proptest! {
         edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>(), 0u8..3), 1..8),
     ) {
         let files = corpus();
-        let mut bytes = if from_valid { valid_batch(0, 30) } else { files[pick.index(files.len())].1.clone() };
+        let (key, mut bytes) = if from_valid {
+            (w0(), valid_batch(0, 30))
+        } else {
+            (key_of(CORPUS_SENDER), files[pick.index(files.len())].1.clone())
+        };
         for (at, byte, op) in edits {
             if bytes.is_empty() { bytes.push(byte); continue; }
             let i = at.index(bytes.len());
@@ -115,10 +139,10 @@ proptest! {
             }
         }
         let mut ing = ingestor();
-        ing.ingest(&valid_batch(1, 10)).unwrap();
+        ing.ingest(&w0(), &valid_batch(1, 10)).unwrap();
         let before = ing.state().sim.total() + ing.state().real.total();
         let after = |ing: &Ingestor| ing.state().sim.total() + ing.state().real.total();
-        match ing.ingest(&bytes) {
+        match ing.ingest(&key, &bytes) {
             Err(_) => prop_assert_eq!(after(&ing), before),
             Ok(learner::IngestOutcome::Folded { transitions, .. }) => {
                 prop_assert_eq!(after(&ing), before + transitions as f64)
@@ -135,7 +159,10 @@ proptest! {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut ing = ingestor();
         for kind in Hostile::ALL.into_iter().filter(|&k| k != Hostile::Oversize) {
-            prop_assert!(ing.ingest(&t.payload(kind, &mut rng)).is_err(), "{:?}", kind);
+            for sender in [(Source::Sim, "w1"), (Source::Real, "pi")] {
+                let p = t.payload(kind, sender, &mut rng);
+                prop_assert!(ing.ingest(&key_of(sender), &p).is_err(), "{:?}", kind);
+            }
         }
         prop_assert_eq!(ing.state().sim.total() + ing.state().real.total(), 0.0);
     }

@@ -202,6 +202,26 @@ impl FleetKeys {
         format!("{}/ack/**", self.base)
     }
 
+    /// The sender a transitions key names: `(fleet, source, worker id)` of
+    /// `snake/<fleet>/v1/transitions/<sim|real>/<worker_id>`, each segment checked by
+    /// [`check_segment`]; `None` for any other key.
+    pub fn transitions_sender(key: &str) -> Option<(&str, Source, &str)> {
+        let mut parts = key.split('/');
+        let (root, fleet, version, kind) =
+            (parts.next()?, parts.next()?, parts.next()?, parts.next()?);
+        let (source, worker_id) = (parts.next()?, parts.next()?);
+        let source = [Source::Sim, Source::Real]
+            .into_iter()
+            .find(|s| s.as_str() == source)?;
+        let well_formed = root == ROOT
+            && version == KEY_VERSION
+            && kind == "transitions"
+            && parts.next().is_none()
+            && check_segment("fleet", fleet).is_ok()
+            && check_segment("worker id", worker_id).is_ok();
+        well_formed.then_some((fleet, source, worker_id))
+    }
+
     /// Splits `.../<role>/<id>` at the end of a stats or liveliness key.
     pub fn role_and_id(key: &str) -> Option<(Role, &str)> {
         let mut parts = key.rsplitn(3, '/');
@@ -216,6 +236,16 @@ impl FleetKeys {
     /// `snake/<fleet>/v1/cmd/estop`.
     pub fn estop(&self) -> String {
         format!("{ROOT}/{}/{KEY_VERSION}/cmd/estop", self.fleet())
+    }
+
+    /// `snake/<fleet>/v1/pose/*`: every robot's pose.
+    pub fn all_poses(&self) -> String {
+        format!("{}/pose/*", self.base)
+    }
+
+    /// `snake/<fleet>/v1/**`: every key of the fleet.
+    pub fn all(&self) -> String {
+        format!("{}/**", self.base)
     }
 
     /// `snake/<fleet>/v1/pose/<robot>`.
@@ -262,6 +292,26 @@ mod tests {
             FleetKeys::role_and_id("snake/lab-1/v1/alive/sim/w3"),
             Some((Role::Sim, "w3"))
         );
+        assert_eq!(
+            FleetKeys::transitions_sender(&built[1]),
+            Some(("lab-1", Source::Real, "pi"))
+        );
+    }
+
+    #[test]
+    fn only_a_transitions_key_names_a_sender() {
+        for bad in [
+            "snake/lab/v1/transitions/sim",
+            "snake/lab/v1/transitions/sim/w0/extra",
+            "snake/lab/v1/transitions/robot/w0",
+            "snake/lab/v2/transitions/sim/w0",
+            "snake/lab/v1/ack/sim/w0",
+            "snakes/lab/v1/transitions/sim/w0",
+            "snake/lab/v1/transitions/sim/*",
+            "snake/*/v1/transitions/sim/w0",
+        ] {
+            assert_eq!(FleetKeys::transitions_sender(bad), None, "{bad}");
+        }
     }
 
     #[test]

@@ -33,6 +33,32 @@ pub struct Policy {
 }
 
 impl Policy {
+    /// A policy of `fleet` for the model `env_hash` with `n_states` states that takes
+    /// `action` everywhere, knows nothing and rests on no data (agent `constant`): what tests
+    /// and tools publish where no learner runs.
+    pub fn constant(
+        fleet: &str,
+        env_hash: u64,
+        version: u64,
+        n_states: usize,
+        action: u16,
+    ) -> Policy {
+        Policy {
+            schema_version: crate::SCHEMA_VERSION,
+            fleet: fleet.into(),
+            env_hash,
+            version,
+            agent: "constant".into(),
+            actions: vec![action; n_states],
+            values: vec![0.0; n_states],
+            knownness: vec![0.0; n_states],
+            types: vec![0; n_states],
+            n_types: 1,
+            sim_transitions: 0,
+            real_transitions: 0,
+        }
+    }
+
     /// Number of states it covers.
     pub fn n_states(&self) -> usize {
         self.actions.len()
@@ -117,20 +143,7 @@ mod tests {
     use super::*;
 
     fn policy(n: usize, action: u16) -> Policy {
-        Policy {
-            schema_version: crate::SCHEMA_VERSION,
-            fleet: "f".into(),
-            env_hash: 7,
-            version: 3,
-            agent: "sc_rmax".into(),
-            actions: vec![action; n],
-            values: vec![0.0; n],
-            knownness: vec![0.5; n],
-            types: vec![0; n],
-            n_types: 1,
-            sim_transitions: 0,
-            real_transitions: 0,
-        }
+        Policy::constant("f", 7, 3, n, action)
     }
 
     #[test]

@@ -25,9 +25,16 @@ pub struct EStop {
     pub schema_version: u16,
     /// `true` engages the e-stop (vent every chamber); `false` releases a remote e-stop.
     pub engage: bool,
-    /// Who or what sent it, for the log.
+    /// Why, for the log.
     #[serde(default)]
     pub reason: String,
+    /// The robot it is for (`None`: every robot of the fleet). A robot ignores a
+    /// well-formed e-stop for another robot.
+    #[serde(default)]
+    pub robot: Option<String>,
+    /// Who sent it (the operator), for the log and the robot's latch.
+    #[serde(default)]
+    pub by: String,
 }
 
 /// A planar pose from external localisation, in the arena frame of the sim config
@@ -61,6 +68,9 @@ pub enum SafetyState {
     EstopRemote,
     /// E-stop from a local signal (SIGUSR1, released by SIGUSR2) or the e-stop file.
     EstopLocal,
+    /// An e-stop engaged earlier, by this process or one before it, still latched (the
+    /// latch file): only an explicit release moves the robot again.
+    EstopLatched,
     /// No policy received yet.
     NoPolicy,
     /// The policy is older than the configured age.
@@ -76,6 +86,16 @@ pub enum SafetyState {
     HardwareFault,
     /// Shutting down.
     Stopped,
+}
+
+impl SafetyState {
+    /// Whether it is one of the e-stop states.
+    pub fn is_estop(self) -> bool {
+        matches!(
+            self,
+            SafetyState::EstopRemote | SafetyState::EstopLocal | SafetyState::EstopLatched
+        )
+    }
 }
 
 /// Control-loop period statistics over the recent window, microseconds.

@@ -13,14 +13,23 @@ pub struct RejectCounts {
     pub wrong_env_hash: u64,
     /// Batches of another fleet.
     pub wrong_fleet: u64,
-    /// Batches that decode but hold out-of-range indices or non-finite rewards.
+    /// Batches that decode but hold out-of-range indices, non-finite rewards or impossible
+    /// sequence numbers.
     pub invalid: u64,
+    /// Batches whose source or worker id disagrees with the key they arrived on.
+    #[serde(default)]
+    pub key_mismatch: u64,
 }
 
 impl RejectCounts {
     /// All rejections.
     pub fn total(&self) -> u64 {
-        self.malformed + self.wrong_schema + self.wrong_env_hash + self.wrong_fleet + self.invalid
+        self.malformed
+            + self.wrong_schema
+            + self.wrong_env_hash
+            + self.wrong_fleet
+            + self.invalid
+            + self.key_mismatch
     }
 }
 

@@ -12,8 +12,9 @@ use std::path::Path;
 
 /// Bumped whenever the layout below changes (2: the SC-Rmax learners carry their
 /// exploration, type evidence, bonus table and held identifications; 3: count tables carry
-/// displacement moments, SC-Rmax its sites, frames and relocation laws).
-pub const CHECKPOINT_FORMAT: u32 = 3;
+/// displacement moments, SC-Rmax its sites, frames and relocation laws; 4: the rejection
+/// counters carry `key_mismatch`).
+pub const CHECKPOINT_FORMAT: u32 = 4;
 
 /// What a restarted learner resumes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,15 +51,16 @@ impl Checkpoint {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(e.into()),
         };
-        let c: Checkpoint = postcard::from_bytes(&bytes)
-            .map_err(|e| anyhow::anyhow!("checkpoint {} unreadable: {e}", path.display()))?;
+        // The format is the first field: read it alone, so a checkpoint of another layout
+        // is named as such instead of failing to decode.
+        let unreadable = |e| anyhow::anyhow!("checkpoint {} unreadable: {e}", path.display());
+        let (format, _) = postcard::take_from_bytes::<u32>(&bytes).map_err(unreadable)?;
         anyhow::ensure!(
-            c.format == CHECKPOINT_FORMAT,
-            "checkpoint {} has format {}, this learner reads {CHECKPOINT_FORMAT}",
+            format == CHECKPOINT_FORMAT,
+            "checkpoint {} has format {format}, this learner reads {CHECKPOINT_FORMAT}",
             path.display(),
-            c.format
         );
-        Ok(Some(c))
+        Ok(Some(postcard::from_bytes(&bytes).map_err(unreadable)?))
     }
 }
 
@@ -91,6 +93,15 @@ mod tests {
         assert!(!path.with_extension("tmp").exists());
         fs::write(&path, b"junk").unwrap();
         assert!(Checkpoint::load(&path).is_err());
+        // An older layout is named by its format, even though the rest no longer decodes.
+        let mut old = postcard::to_allocvec(&(CHECKPOINT_FORMAT - 1)).unwrap();
+        old.extend_from_slice(b"an older layout");
+        fs::write(&path, old).unwrap();
+        let err = Checkpoint::load(&path).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("has format {}", CHECKPOINT_FORMAT - 1)),
+            "{err}"
+        );
         fs::remove_dir_all(&dir).unwrap();
     }
 }

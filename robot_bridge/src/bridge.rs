@@ -10,6 +10,7 @@ use crate::hardware::Hardware;
 use crate::hardware::ValveProbe;
 use crate::inputs::{listen, Inputs};
 use crate::journal::Journal;
+use crate::latch::EStopLatch;
 use crate::mdp::RobotMdp;
 use crate::safety::SafetyLimits;
 use anyhow::Context;
@@ -134,7 +135,7 @@ impl Bridge {
             HardwareConfig::Virtual(v) => v.speedup,
             HardwareConfig::Rpi(_) => 1.0,
         };
-        let inputs = Arc::new(Inputs::default());
+        let inputs = Arc::new(Inputs::with_latch(EStopLatch::new(cfg.estop_latch_path())));
 
         let session = zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
         let token = session

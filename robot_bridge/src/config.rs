@@ -29,6 +29,9 @@ pub struct BridgeConfig {
     pub wall_margin_m: f64,
     /// While this file exists the bridge is e-stopped (checked every 2 ms).
     pub estop_file: Option<PathBuf>,
+    /// The e-stop latch, which holds an e-stop across restarts until it is released
+    /// [default: `estop.latch` in the journal's directory].
+    pub estop_latch: Option<PathBuf>,
     /// The journal of real transitions.
     pub journal: JournalConfig,
     /// Transitions per batch (real samples are rare: 1 sends each at once). Default 1.
@@ -53,6 +56,7 @@ impl Default for BridgeConfig {
             pose_timeout_s: 0.25,
             wall_margin_m: 0.24,
             estop_file: None,
+            estop_latch: None,
             journal: JournalConfig::default(),
             batch: 1,
             resend_after_ms: 2000,
@@ -202,6 +206,13 @@ impl BridgeConfig {
         let c: BridgeConfig = serde_json::from_str(&text)?;
         c.validate()?;
         Ok(c)
+    }
+
+    /// Where the e-stop latch is: `estop_latch`, or `estop.latch` in the journal directory.
+    pub fn estop_latch_path(&self) -> PathBuf {
+        self.estop_latch
+            .clone()
+            .unwrap_or_else(|| self.journal.dir.join("estop.latch"))
     }
 
     /// Rejects non-finite or out-of-range values.

@@ -213,14 +213,9 @@ impl Controller {
 
     /// Between ticks: an e-stop vents at once.
     fn urgent(&mut self) {
-        if self.inputs.estop_remote.load(Ordering::Acquire) || self.inputs.estop_local() {
+        if let Some(state) = self.inputs.estop_state() {
             self.stop_now();
             self.estop_vented_at = Some(Instant::now());
-            let state = if self.inputs.estop_remote.load(Ordering::Acquire) {
-                SafetyState::EstopRemote
-            } else {
-                SafetyState::EstopLocal
-            };
             self.safety.enter(state);
             self.publish_status(Instant::now());
         }
@@ -257,6 +252,7 @@ impl Controller {
         let inputs = SafetyInputs {
             estop_remote: self.inputs.estop_remote.load(Ordering::Acquire),
             estop_local: self.inputs.estop_local(),
+            estop_latched: self.inputs.estop_latched.load(Ordering::Acquire),
             hardware_fault: self.hardware_fault,
             pose_age: pose.map(|(_, t)| now.saturating_duration_since(t)),
             policy_age: policy
@@ -276,7 +272,7 @@ impl Controller {
         }
         let (Some((pose, _)), Some(held), SafetyState::Acting) = (pose, policy, state) else {
             self.stop_now();
-            if changed && matches!(state, SafetyState::EstopRemote | SafetyState::EstopLocal) {
+            if changed && state.is_estop() {
                 self.estop_vented_at = Some(Instant::now());
             }
             // The virtual robot's physics goes on while vented.

@@ -8,12 +8,19 @@
 //!   `bad_inputs` and logged.
 //! - **Local e-stop**: SIGUSR1 engages, SIGUSR2 releases; the e-stop file is polled every
 //!   2 ms by its own thread. Both ring the loop's [`Doorbell`].
+//!
+//! Every e-stop is written to the [`EStopLatch`] before the loop is told of it, and only an
+//! explicit release (a `cmd/estop` release, SIGUSR2) clears the latch: taking the e-stop
+//! file away ends the file's e-stop, not the latch.
 
 use crate::config::{BridgeConfig, PoseSourceKind};
+use crate::latch::{unix_ms, EStopLatch, LatchRecord};
 use crate::mdp::Pose2;
 use anyhow::Context;
 use keyexprs::runtime::{fetch_latest_policy, LearnerPresence};
-use keyexprs::{from_json, EStop, FleetKeys, Policy, PolicyGate, PoseMsg, SCHEMA_VERSION};
+use keyexprs::{
+    from_json, EStop, FleetKeys, Policy, PolicyGate, PoseMsg, SafetyState, SCHEMA_VERSION,
+};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -74,6 +81,11 @@ pub struct Inputs {
     pub estop_signal: AtomicBool,
     /// E-stop from the e-stop file.
     pub estop_file: AtomicBool,
+    /// An e-stop is latched and not yet released.
+    pub estop_latched: AtomicBool,
+    /// Where e-stops are latched (`None`: not latched across restarts, as in-process tests
+    /// without a state directory).
+    latch: Option<EStopLatch>,
     /// The journal cannot take another record.
     pub journal_full: AtomicBool,
     /// Stop the loop (venting).
@@ -85,6 +97,24 @@ pub struct Inputs {
 }
 
 impl Inputs {
+    /// Inputs whose e-stops are latched in `latch`; starts latched when the latch is set
+    /// (or unreadable).
+    pub fn with_latch(latch: EStopLatch) -> Inputs {
+        let held = latch.read();
+        if let Some(record) = &held {
+            tracing::warn!(
+                latch = %latch.path().display(),
+                ?record,
+                "starting with a latched e-stop: the robot stays vented until it is released"
+            );
+        }
+        Inputs {
+            estop_latched: AtomicBool::new(held.is_some()),
+            latch: Some(latch),
+            ..Inputs::default()
+        }
+    }
+
     /// Takes `p` if it is newer than the held policy.
     pub fn offer_policy(&self, p: Policy) {
         let mut held = self.policy.lock().unwrap_or_else(|e| e.into_inner());
@@ -115,10 +145,55 @@ impl Inputs {
         *self.pose.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Engages or releases an e-stop flag, waking the loop on a change.
-    pub fn set_estop(&self, flag: &AtomicBool, engaged: bool) {
-        if flag.swap(engaged, Ordering::AcqRel) != engaged {
+    /// Engages the e-stop `flag`: writes the latch first (fsynced; a failed write is
+    /// logged and the e-stop engages all the same), then sets the flag and wakes the loop.
+    pub fn engage_estop(&self, flag: &AtomicBool, record: LatchRecord) {
+        if let Some(latch) = &self.latch {
+            if !self.estop_latched.load(Ordering::Acquire) {
+                if let Err(e) = latch.set(&record) {
+                    tracing::error!("writing the e-stop latch {}: {e}", latch.path().display());
+                }
+            }
+        }
+        self.estop_latched.store(true, Ordering::Release);
+        if !flag.swap(true, Ordering::AcqRel) {
             self.doorbell.ring();
+        }
+    }
+
+    /// An explicit release by `by`: clears the latch and the e-stop `flag`. A latch that
+    /// cannot be cleared stays set, and so does the e-stop.
+    pub fn release_estop(&self, flag: &AtomicBool, by: &str) {
+        if let Some(latch) = &self.latch {
+            if let Err(e) = latch.clear() {
+                tracing::error!("clearing the e-stop latch {}: {e}", latch.path().display());
+                return;
+            }
+        }
+        tracing::warn!(by, at_unix_ms = unix_ms(), "e-stop released");
+        self.estop_latched.store(false, Ordering::Release);
+        if flag.swap(false, Ordering::AcqRel) {
+            self.doorbell.ring();
+        }
+    }
+
+    /// Ends the e-stop file's e-stop (the file is gone); the latch stays.
+    fn end_file_estop(&self) {
+        if self.estop_file.swap(false, Ordering::AcqRel) {
+            self.doorbell.ring();
+        }
+    }
+
+    /// The e-stop state the inputs call for, if any: remote before local before latched.
+    pub fn estop_state(&self) -> Option<SafetyState> {
+        if self.estop_remote.load(Ordering::Acquire) {
+            Some(SafetyState::EstopRemote)
+        } else if self.estop_local() {
+            Some(SafetyState::EstopLocal)
+        } else if self.estop_latched.load(Ordering::Acquire) {
+            Some(SafetyState::EstopLatched)
+        } else {
+            None
         }
     }
 
@@ -170,16 +245,25 @@ pub(crate) async fn listen(
         );
     }
     {
-        let inputs = inputs.clone();
+        let (inputs, id) = (inputs.clone(), cfg.id.clone());
         subscribers.push(
             session
                 .declare_subscriber(keys.estop())
                 // Fail safe: only a well-formed release of the current schema releases;
-                // anything else on the e-stop key (another schema, unreadable) engages.
+                // anything else on the e-stop key (another schema, unreadable) engages. A
+                // well-formed e-stop for another robot is not ours.
                 .callback(move |s| match from_json::<EStop>(&s.payload().to_bytes()) {
                     Ok(e) if e.schema_version == SCHEMA_VERSION => {
-                        tracing::warn!(engage = e.engage, reason = ?e.reason, "remote e-stop");
-                        inputs.set_estop(&inputs.estop_remote, e.engage);
+                        if e.robot.as_ref().is_some_and(|r| *r != id) {
+                            return;
+                        }
+                        tracing::warn!(engage = e.engage, by = ?e.by, reason = ?e.reason, "remote e-stop");
+                        if e.engage {
+                            let record = LatchRecord::now("key", &e.by, &e.reason);
+                            inputs.engage_estop(&inputs.estop_remote, record);
+                        } else {
+                            inputs.release_estop(&inputs.estop_remote, &format!("key, by {:?}", e.by));
+                        }
                     }
                     other => {
                         let why = match other {
@@ -187,7 +271,8 @@ pub(crate) async fn listen(
                             Err(e) => format!("e-stop: {e}"),
                         };
                         inputs.bad_input(&format!("{why} (engaging)"));
-                        inputs.set_estop(&inputs.estop_remote, true);
+                        let record = LatchRecord::now("key", "?", &why);
+                        inputs.engage_estop(&inputs.estop_remote, record);
                     }
                 })
                 .await
@@ -241,12 +326,9 @@ fn spawn_local_estops(cfg: &BridgeConfig, inputs: &Arc<Inputs>) -> anyhow::Resul
             tokio::select! {
                 Some(()) = engage.recv() => {
                     tracing::warn!("SIGUSR1: local e-stop");
-                    i.set_estop(&i.estop_signal, true);
+                    i.engage_estop(&i.estop_signal, LatchRecord::now("signal", "SIGUSR1", ""));
                 }
-                Some(()) = release.recv() => {
-                    tracing::warn!("SIGUSR2: local e-stop released");
-                    i.set_estop(&i.estop_signal, false);
-                }
+                Some(()) = release.recv() => i.release_estop(&i.estop_signal, "SIGUSR2"),
                 else => break,
             }
         }
@@ -256,8 +338,16 @@ fn spawn_local_estops(cfg: &BridgeConfig, inputs: &Arc<Inputs>) -> anyhow::Resul
         std::thread::Builder::new()
             .name("estop-file".into())
             .spawn(move || {
+                let what = path.display().to_string();
                 while !i.stop.load(Ordering::Acquire) {
-                    i.set_estop(&i.estop_file, path.exists());
+                    match (path.exists(), i.estop_file.load(Ordering::Acquire)) {
+                        (true, false) => i.engage_estop(
+                            &i.estop_file,
+                            LatchRecord::now("file", &what, "the e-stop file exists"),
+                        ),
+                        (false, true) => i.end_file_estop(),
+                        _ => {}
+                    }
                     std::thread::sleep(Duration::from_millis(2));
                 }
             })?;

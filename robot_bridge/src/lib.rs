@@ -11,7 +11,7 @@
 //! - [`control`]: the 60 Hz loop; [`safety`]: when it stops; [`jitter`]: its timing;
 //!   [`mdp`]: the snake MDP it acts in.
 //! - [`inputs`]: what the loop reads (policy, pose, e-stops) and the Zenoh and local
-//!   sources that write it.
+//!   sources that write it; [`latch`]: the file that holds an e-stop across restarts.
 //! - The courier thread batches, journals and publishes the transitions; [`journal`]: the
 //!   crash-safe, bounded, append-only journal.
 
@@ -24,6 +24,7 @@ pub mod hardware;
 pub mod inputs;
 pub mod jitter;
 pub mod journal;
+pub mod latch;
 pub mod mdp;
 pub mod safety;
 

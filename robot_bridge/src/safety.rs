@@ -24,6 +24,8 @@ pub struct SafetyInputs {
     pub estop_remote: bool,
     /// SIGUSR1 or the e-stop file engaged it.
     pub estop_local: bool,
+    /// The latch holds an e-stop not yet released (from this process or one before it).
+    pub estop_latched: bool,
     /// The hardware failed (latched).
     pub hardware_fault: bool,
     /// Age of the last pose (`None`: never had one).
@@ -42,6 +44,8 @@ pub fn assess(i: &SafetyInputs, limits: &SafetyLimits) -> SafetyState {
         SafetyState::EstopRemote
     } else if i.estop_local {
         SafetyState::EstopLocal
+    } else if i.estop_latched {
+        SafetyState::EstopLatched
     } else if i.hardware_fault {
         SafetyState::HardwareFault
     } else if i.pose_age.is_none_or(|a| a > limits.pose_timeout) {
@@ -82,10 +86,6 @@ impl Default for SafetyTracker {
     }
 }
 
-fn is_estop(s: SafetyState) -> bool {
-    matches!(s, SafetyState::EstopRemote | SafetyState::EstopLocal)
-}
-
 impl SafetyTracker {
     /// Moves to `next`, counting; returns whether the state changed.
     pub fn enter(&mut self, next: SafetyState) -> bool {
@@ -95,7 +95,7 @@ impl SafetyTracker {
         if self.state == SafetyState::Acting {
             self.safe_stops += 1;
         }
-        if is_estop(next) && !is_estop(self.state) {
+        if next.is_estop() && !self.state.is_estop() {
             self.estops += 1;
         }
         if next == SafetyState::JournalFull {
@@ -193,6 +193,15 @@ mod tests {
                 },
                 SafetyState::EstopRemote,
             ),
+            (
+                SafetyInputs {
+                    estop_latched: true,
+                    pose_age: None,
+                    policy_age: None,
+                    ..fine()
+                },
+                SafetyState::EstopLatched,
+            ),
         ];
         for (i, want) in cases {
             assert_eq!(assess(&i, &LIMITS), want, "{i:?}");
@@ -205,6 +214,7 @@ mod tests {
         t.enter(SafetyState::Acting);
         t.enter(SafetyState::EstopRemote);
         t.enter(SafetyState::EstopLocal);
+        t.enter(SafetyState::EstopLatched);
         t.enter(SafetyState::Acting);
         t.enter(SafetyState::JournalFull);
         assert_eq!((t.safe_stops, t.estops, t.journal_full_stops), (2, 1, 1));

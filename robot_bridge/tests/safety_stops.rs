@@ -1,6 +1,6 @@
 //! Safety on a real in-process bridge (virtual robot, real 60 Hz loop): e-stop latency from
-//! the `cmd/estop` key and from the e-stop file, and safe stops on a stale policy and on a
-//! lost pose. Latency is measured from just before the command is sent to the instant the
+//! the `cmd/estop` key and from the e-stop file (each latched until released on the key),
+//! and safe stops on a stale policy and on a lost pose. Latency is measured from just before the command is sent to the instant the
 //! virtual valves were vented (the robot's valve probe).
 
 mod common;
@@ -22,6 +22,8 @@ fn estop(engage: bool) -> Vec<u8> {
         schema_version: SCHEMA_VERSION,
         engage,
         reason: "test".into(),
+        robot: None,
+        by: "test".into(),
     })
     .unwrap()
 }
@@ -91,11 +93,21 @@ async fn estop_vents_within_one_period() {
         // Stays vented while engaged.
         tokio::time::sleep(Duration::from_millis(100)).await;
         assert!(probe.vented_since().is_some());
-        if round % 2 == 0 {
-            publisher.put(estop(false)).await.unwrap();
-        } else {
+        if round % 2 == 1 {
+            // Taking the file away ends the file's e-stop, not the latch.
             std::fs::remove_file(&estop_file).unwrap();
+            wait_for("the latched state", Duration::from_secs(1), || {
+                bridge.status().safety.state == SafetyState::EstopLatched
+            })
+            .await;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            assert!(
+                probe.vented_since().is_some(),
+                "the latch let the valves open"
+            );
         }
+        // Only an explicit release moves the robot again.
+        publisher.put(estop(false)).await.unwrap();
     }
     let worst = latencies.iter().max().unwrap();
     assert!(

@@ -2,6 +2,8 @@
 //! dispatch here. `learner`, `sim-worker` and `robot-bridge` run those crates' nodes in the
 //! foreground (the same as their own binaries).
 
+mod acl;
+mod estop;
 mod faults;
 mod learner;
 mod record;
@@ -16,6 +18,8 @@ mod top;
 mod up;
 mod watch;
 
+pub use acl::AclArgs;
+pub use estop::{EStopArgs, EStopCommand, EStopSummary};
 pub use record::{RecordArgs, RecordSummary};
 pub use render::{learned_cells, RenderArgs, Rendered};
 pub use replay::{ReplayArgs, ReplaySummary};
@@ -58,6 +62,15 @@ pub enum Command {
     },
     /// List the live nodes of the fleet (from liveliness tokens).
     Status(StatusArgs),
+    /// Write the access-controlled router config of a fleet: each node its own user, its
+    /// own keys only.
+    Acl(AclArgs),
+    /// Engage or release a robot's e-stop (latched on the robot until released); waits
+    /// for the robot to confirm.
+    Estop {
+        #[command(subcommand)]
+        action: EStopCommand,
+    },
     /// Run a Zenoh router (default endpoint tcp/127.0.0.1:7447).
     Router {
         #[command(flatten)]
@@ -88,6 +101,8 @@ impl Command {
             Command::Up(args) => up::run(args).await.map(drop),
             Command::Watch { what } => watch::run(&what).await,
             Command::Status(args) => status::run(&args).await,
+            Command::Acl(args) => acl::run(&args),
+            Command::Estop { action } => estop::run(&action).await,
             Command::Router { zenoh } => router::run(&zenoh).await,
             Command::Learner(args) => learner::run(args).await,
             Command::SimWorker(args) => sim_worker::run(args).await,

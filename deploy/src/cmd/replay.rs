@@ -112,8 +112,8 @@ fn direct(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         match e.kind {
             EntryKind::Transitions => {
                 s.recorded_batches += 1;
-                if let Err(r) = ing.ingest(&e.payload) {
-                    tracing::warn!("recorded batch on {} rejected: {r}", e.key);
+                if let Err(r) = ing.ingest(&e.key, &e.payload) {
+                    tracing::warn!("recorded batch on {:?} rejected: {r}", e.key);
                 }
             }
             EntryKind::Policy => {

@@ -2,14 +2,15 @@
 //! learner must refuse (and count) without touching its model. (The suite also replays
 //! batches already sent, byte for byte, which the learner must drop as duplicates.) Built
 //! against the receiving fleet's own environment ([`Target`]: its env-spec hash and model
-//! sizes), each batch is wrong in one field only, so it gets past every check before that
-//! one: out-of-range indices and NaN rewards reach the transition checks.
+//! sizes) and for the sender whose key it is put on, each batch is wrong in one field only,
+//! so it gets past every check before that one: out-of-range indices and NaN rewards reach
+//! the transition checks, a spoofed source or worker id reaches the key check.
 //!
 //! Not here: a far-ahead sequence number on a *new* run id. The learner admits the first
 //! batch of an unknown run at any sequence number, so such a batch with valid transitions is
 //! folded; keeping unknown senders out is the access-control list's job (deploy/acl).
 
-use super::cluster::{env, FLEET, SENDERS};
+use super::cluster::{env, FLEET, ROBOT, SENDERS};
 use super::report::FaultReport;
 use agents::model::{Displacement, RamSpec, Transition};
 use keyexprs::{encode, BatchStamp, FleetKeys, PackedTransitions, Source, SCHEMA_VERSION};
@@ -41,11 +42,19 @@ pub enum Hostile {
     BadWorkerId,
     /// One megabyte of random bytes.
     Oversize,
+    /// A sim worker's batch that says `source: real` (or the robot's that says `sim`).
+    SourceSpoof,
+    /// A batch that names another worker than the one whose key it is put on.
+    Impersonation,
+    /// A `low_water` past the batch's own `seq + 1` (up to `u64::MAX`).
+    LowWaterJump,
+    /// `seq = u64::MAX`.
+    SeqMax,
 }
 
 impl Hostile {
     /// Every kind.
-    pub const ALL: [Hostile; 10] = [
+    pub const ALL: [Hostile; 14] = [
         Hostile::Garbage,
         Hostile::Truncated,
         Hostile::WrongSchema,
@@ -56,6 +65,10 @@ impl Hostile {
         Hostile::BadDisplacement,
         Hostile::BadWorkerId,
         Hostile::Oversize,
+        Hostile::SourceSpoof,
+        Hostile::Impersonation,
+        Hostile::LowWaterJump,
+        Hostile::SeqMax,
     ];
 
     /// The name (the corpus file prefix).
@@ -71,6 +84,10 @@ impl Hostile {
             Hostile::BadDisplacement => "bad_displacement",
             Hostile::BadWorkerId => "bad_worker_id",
             Hostile::Oversize => "oversize",
+            Hostile::SourceSpoof => "source_spoof",
+            Hostile::Impersonation => "impersonation",
+            Hostile::LowWaterJump => "low_water_jump",
+            Hostile::SeqMax => "seq_max",
         }
     }
 }
@@ -86,9 +103,13 @@ pub struct Target {
     pub spec: RamSpec,
 }
 
+/// The sender the corpus payloads are built for: the corpus is ingested on its key.
+pub const CORPUS_SENDER: (Source, &str) = (Source::Sim, "hostile0");
+
 impl Target {
-    /// A payload of `kind`.
-    pub fn payload(&self, kind: Hostile, rng: &mut impl Rng) -> Vec<u8> {
+    /// A payload of `kind` from `sender` (`(source, worker id)`), to be put on its key.
+    pub fn payload(&self, kind: Hostile, sender: (Source, &str), rng: &mut impl Rng) -> Vec<u8> {
+        let (source, worker_id) = sender;
         let random = |rng: &mut dyn RngCore, n: usize| {
             let mut v = vec![0u8; n];
             rng.fill_bytes(&mut v);
@@ -108,15 +129,12 @@ impl Target {
         let stamp = BatchStamp {
             fleet: self.fleet.clone(),
             env_hash: self.env_hash,
-            source: if rng.random_bool(0.5) {
-                Source::Sim
-            } else {
-                Source::Real
-            },
-            worker_id: format!("hostile{}", rng.random_range(0..4)),
+            source,
+            worker_id: worker_id.to_owned(),
             run_id: rng.next_u64(),
         };
-        let mut b = stamp.batch(0, 0, 0, PackedTransitions::default());
+        let seq = rng.random_range(0..1000);
+        let mut b = stamp.batch(seq, seq, 0, PackedTransitions::default());
         match kind {
             Hostile::Garbage => {
                 let n = rng.random_range(0..512);
@@ -154,6 +172,24 @@ impl Target {
                 });
             }
             Hostile::BadWorkerId => b.worker_id = Cow::Borrowed("../../learner"),
+            Hostile::SourceSpoof => {
+                b.source = match source {
+                    Source::Sim => Source::Real,
+                    Source::Real => Source::Sim,
+                }
+            }
+            Hostile::Impersonation => {
+                let other = if worker_id == ROBOT {
+                    SENDERS[0]
+                } else {
+                    ROBOT
+                };
+                b.worker_id = Cow::Borrowed(other);
+            }
+            Hostile::LowWaterJump => {
+                b.low_water = [seq + 2, 1 << 40, u64::MAX][rng.random_range(0..3)];
+            }
+            Hostile::SeqMax => b.seq = u64::MAX,
         }
         b.transitions = PackedTransitions::from_transitions(&ts);
         let mut bytes = encode(&b).unwrap_or_default();
@@ -184,7 +220,7 @@ pub fn write_corpus(dir: &Path, seed: u64) -> anyhow::Result<usize> {
         for i in 0..3 {
             std::fs::write(
                 dir.join(format!("{}-{i}.bin", kind.name())),
-                t.payload(kind, &mut rng),
+                t.payload(kind, CORPUS_SENDER, &mut rng),
             )?;
             n += 1;
         }
@@ -192,34 +228,36 @@ pub fn write_corpus(dir: &Path, seed: u64) -> anyhow::Result<usize> {
     Ok(n)
 }
 
-/// Sends `n` hostile payloads, on the sim and real keys of every sender, then `replays`
-/// (exact replays of earlier batches) on `w0`'s.
+/// Sends `n` hostile payloads, each on the own key of one of the suite's senders (so a
+/// spoof comes from inside the fleet, as the access-control list lets it), then `replays`
+/// (exact replays of earlier batches, each on the key it first came on).
 pub(super) async fn flood(
     router: &zenoh::Session,
     keys: &FleetKeys,
     target: &Target,
-    replays: Vec<Vec<u8>>,
+    replays: Vec<(String, Vec<u8>)>,
     n: usize,
     rng: &mut ChaCha8Rng,
     report: &mut FaultReport,
 ) -> anyhow::Result<()> {
     for i in 0..n {
         let kind = Hostile::ALL[rng.random_range(0..Hostile::ALL.len())];
-        let source = if i % 2 == 0 {
-            Source::Sim
-        } else {
+        let worker_id = SENDERS[i % SENDERS.len()];
+        let source = if worker_id == ROBOT {
             Source::Real
+        } else {
+            Source::Sim
         };
-        let key = keys.transitions(source, SENDERS[i % SENDERS.len()])?;
+        let key = keys.transitions(source, worker_id)?;
         router
-            .put(&key, target.payload(kind, rng))
+            .put(&key, target.payload(kind, (source, worker_id), rng))
             .await
             .map_err(anyhow::Error::from_boxed)?;
         report.hostile_sent += 1;
     }
-    for p in replays {
+    for (key, p) in replays {
         router
-            .put(keys.transitions(Source::Sim, "w0")?, p)
+            .put(key, p)
             .await
             .map_err(anyhow::Error::from_boxed)?;
         report.replays_sent += 1;
@@ -251,10 +289,13 @@ mod tests {
             spec,
         });
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let keys = FleetKeys::new("f").unwrap();
         for kind in Hostile::ALL {
-            for _ in 0..50 {
-                let p = t.payload(kind, &mut rng);
-                assert!(ing.ingest(&p).is_err(), "{kind:?} accepted");
+            for i in 0..50 {
+                let sender = [(Source::Sim, "w1"), (Source::Real, ROBOT)][i % 2];
+                let key = keys.transitions(sender.0, sender.1).unwrap();
+                let p = t.payload(kind, sender, &mut rng);
+                assert!(ing.ingest(&key, &p).is_err(), "{kind:?} accepted");
             }
         }
         assert_eq!(ing.state().rejected.total(), 50 * Hostile::ALL.len() as u64);

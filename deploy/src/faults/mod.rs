@@ -21,8 +21,9 @@
 //!   sim worker's in-memory outbox and the robot's journal, and recovery waits for both);
 //! - **flood**: a burst of hostile payloads ([`Hostile`], built against the suite's
 //!   snake MDP, so out-of-range and NaN batches pass the env-hash check and reach the
-//!   transition checks) and exact replays of batches already sent, on the sim and real
-//!   transition keys.
+//!   transition checks; spoofed sources, impersonated workers and impossible sequence
+//!   numbers, each on a real sender's own key, reach the key and sequence checks) and
+//!   exact replays of batches already sent, each on its own key.
 //!
 //! Faults come in rounds: each round is every kind once, in a seeded random order.
 //!
@@ -77,7 +78,7 @@ mod report;
 mod suite;
 mod tap;
 
-pub use flood::{target, write_corpus, Hostile, Target};
+pub use flood::{target, write_corpus, Hostile, Target, CORPUS_SENDER};
 pub use report::{FaultReport, Recovery};
 pub use suite::Fault;
 

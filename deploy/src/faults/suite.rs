@@ -6,7 +6,7 @@ use super::flood::{flood, Target};
 use super::proxy::Proxy;
 use super::report::FaultReport;
 use super::tap::{
-    acked_beyond, lock, obs_now, recent, robot_killed, runs_of, tap_counts, Observed,
+    acked_beyond, journal_bytes, lock, obs_now, recent, robot_killed, runs_of, tap_counts, Observed,
 };
 use super::FaultArgs;
 use keyexprs::FleetKeys;
@@ -131,10 +131,13 @@ pub(super) async fn run_schedule(
             Fault::KillBridge | Fault::KillBridgeCut => {
                 let cut = fault == Fault::KillBridgeCut;
                 if cut {
+                    let journaled = journal_bytes(&cluster.journal());
                     proxy.cut();
-                    // Longer than a motion primitive: the robot journals at least one
-                    // transition nobody else has.
+                    // Longer than a motion primitive, and (bounded) until the journal has
+                    // grown: the robot journals at least one transition nobody else has.
                     tokio::time::sleep(pause(&mut rng, 2500..4000)).await;
+                    let grew = || journal_bytes(&cluster.journal()) > journaled;
+                    let _ = wait_until(Duration::from_secs(10), grew).await;
                 }
                 if let Some(b) = nodes.senders.get_mut(ROBOT) {
                     b.kill();

@@ -17,8 +17,8 @@ use std::time::{Duration, Instant};
 /// What the tap's subscribers collect.
 pub(super) struct Observed {
     pub reference: Ingestor,
-    /// Recent legitimate payloads, for replays.
-    pub recent: VecDeque<Vec<u8>>,
+    /// Recent legitimate `(key, payload)`s, for replays.
+    pub recent: VecDeque<(String, Vec<u8>)>,
     /// Highest acknowledged transitions per (sender, run).
     pub acked: HashMap<(String, u64), u64>,
     /// Largest sim_transitions of any policy.
@@ -105,19 +105,23 @@ pub(super) fn tap_counts(
         .collect()
 }
 
-/// Before a bridge restart (whatever the killed process had published has arrived): marks
-/// every bridge run seen so far dead, reads the journal files it left, and returns the
-/// tap's count of the robot's transitions.
+/// Before a bridge restart (whatever the killed process had published has arrived): reads
+/// the journal files it left, marks dead every bridge run seen so far or found in them (a
+/// process killed before it published anything leaves its run in the journal only), and
+/// returns the tap's count of the robot's transitions.
 pub(super) fn robot_killed(
     obs: &Mutex<Observed>,
     journal: &Path,
 ) -> anyhow::Result<Vec<(&'static str, u64)>> {
+    read_journal(obs, journal)?;
     {
         let mut o = lock(obs);
-        let runs: Vec<u64> = o.robot_runs.iter().copied().collect();
+        let seen = o.robot_runs.iter().copied();
+        let runs: Vec<u64> = seen
+            .chain(o.journaled.keys().map(|&(run, _)| run))
+            .collect();
         o.dead_robot_runs.extend(runs);
     }
-    read_journal(obs, journal)?;
     Ok(tap_counts(obs, &[ROBOT]))
 }
 
@@ -126,6 +130,19 @@ pub(super) fn robot_killed(
 pub(super) fn acked_beyond(obs: &Mutex<Observed>, before: &[(&'static str, u64)]) -> bool {
     let now = obs_now(obs);
     before.iter().all(|&(s, b)| acked_of(&now.acked, s) > b)
+}
+
+/// The bytes of the journal's files in `dir`, read from their metadata only (safe while
+/// the bridge writes them): it grows with every record appended.
+pub(super) fn journal_bytes(dir: &Path) -> u64 {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok()?.metadata().ok())
+                .map(|m| m.len())
+                .sum()
+        })
+        .unwrap_or(0)
 }
 
 /// Reads the robot's journal files (the bridge is not running): every record goes into
@@ -144,8 +161,8 @@ pub(super) fn read_journal(obs: &Mutex<Observed>, dir: &Path) -> anyhow::Result<
     Ok(on_disk)
 }
 
-/// The last `n` legitimate payloads the tap saw, newest first (for replays).
-pub(super) fn recent(obs: &Mutex<Observed>, n: usize) -> Vec<Vec<u8>> {
+/// The last `n` legitimate `(key, payload)`s the tap saw, newest first (for replays).
+pub(super) fn recent(obs: &Mutex<Observed>, n: usize) -> Vec<(String, Vec<u8>)> {
     lock(obs).recent.iter().rev().take(n).cloned().collect()
 }
 
@@ -155,11 +172,11 @@ pub(super) async fn subscribe(
     keys: &FleetKeys,
     obs: &Arc<Mutex<Observed>>,
 ) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
-    let transitions = tap(router, keys.all_transitions(), obs, |o, bytes| {
+    let transitions = tap(router, keys.all_transitions(), obs, |o, key, bytes| {
         if let Ok(IngestOutcome::Folded {
             source,
             transitions,
-        }) = o.reference.ingest(&bytes)
+        }) = o.reference.ingest(key, &bytes)
         {
             let robot_batch = match decode::<TransitionBatch>(&bytes) {
                 Ok(b) if source == Source::Real && b.worker_id == ROBOT => Some((b.run_id, b.seq)),
@@ -175,11 +192,11 @@ pub(super) async fn subscribe(
             if o.recent.len() == 256 {
                 o.recent.pop_front();
             }
-            o.recent.push_back(bytes);
+            o.recent.push_back((key.to_owned(), bytes));
         }
     })
     .await?;
-    let acks = tap(router, keys.all_acks(), obs, |o, bytes| {
+    let acks = tap(router, keys.all_acks(), obs, |o, _, bytes| {
         if let Ok(ack) = decode::<Ack>(&bytes) {
             for r in ack.runs {
                 let e = o
@@ -191,7 +208,7 @@ pub(super) async fn subscribe(
         }
     })
     .await?;
-    let policies = tap(router, keys.policy(), obs, |o, bytes| {
+    let policies = tap(router, keys.policy(), obs, |o, _, bytes| {
         if let Ok(p) = decode::<Policy>(&bytes) {
             o.max_policy_transitions = o.max_policy_transitions.max(p.sim_transitions);
         }
@@ -200,18 +217,24 @@ pub(super) async fn subscribe(
     Ok(vec![transitions, acks, policies])
 }
 
-/// A subscriber on `key` that hands every payload to `on_payload` with the observations
-/// locked.
+/// A subscriber on `key` that hands every sample's key and payload to `on_payload` with the
+/// observations locked.
 async fn tap(
     router: &zenoh::Session,
     key: String,
     obs: &Arc<Mutex<Observed>>,
-    on_payload: impl Fn(&mut Observed, Vec<u8>) + Send + Sync + 'static,
+    on_payload: impl Fn(&mut Observed, &str, Vec<u8>) + Send + Sync + 'static,
 ) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
     let obs = obs.clone();
     router
         .declare_subscriber(key)
-        .callback(move |s| on_payload(&mut lock(&obs), s.payload().to_bytes().into_owned()))
+        .callback(move |s| {
+            on_payload(
+                &mut lock(&obs),
+                s.key_expr().as_str(),
+                s.payload().to_bytes().into_owned(),
+            )
+        })
         .await
         .map_err(anyhow::Error::from_boxed)
 }

@@ -1,30 +1,42 @@
 //! Shared pieces of the access-control tests (acl.rs over tcp, acl_tls.rs over mutual TLS):
-//! throwaway passwords, the shipped configs instantiated with them, a real `snakectl router`
-//! process, nodes started with a config file, and forged messages to try the list with.
+//! the test roster, throwaway passwords, the router config `snakectl acl` writes for it and
+//! the shipped client configs instantiated with them, a real `snakectl router` process,
+//! nodes started with a config file, and forged messages to try the list with.
 
 use super::{snakectl, Cluster};
 use agents::model::Transition;
 use keyexprs::runtime::{free_port, ChildProc};
 use keyexprs::{
-    encode, BatchStamp, FleetKeys, PackedTransitions, Policy, Role, Source, SCHEMA_VERSION,
+    encode, BatchStamp, FleetKeys, PackedTransitions, Policy, Role, Source, TransitionBatch,
 };
 use rand::distr::{Alphanumeric, SampleString};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// The usernames of the shipped list, one per role.
-pub const USERS: [&str; 5] = ["learner", "sim", "robot", "operator", "watcher"];
+/// The test roster (`ROLE:ID`; the id is the username): the learner process, sim worker
+/// process `w0`, sim worker `control` (in-test sessions), robot `pi`, motion capture
+/// `mocap`, an operator and a watcher.
+pub const NODES: [&str; 7] = [
+    "learner:learner",
+    "sim:w0",
+    "sim:control",
+    "robot:pi",
+    "pose:mocap",
+    "operator:operator",
+    "watcher:watcher",
+];
 
-/// Throwaway credentials: a random password per role.
+/// Throwaway credentials: a random password per node.
 pub struct Credentials(Vec<(&'static str, String)>);
 
 impl Credentials {
     pub fn generate() -> Self {
         let mut rng = rand::rng();
         Credentials(
-            USERS
+            NODES
                 .iter()
-                .map(|&u| (u, Alphanumeric.sample_string(&mut rng, 24)))
+                .map(|n| n.split_once(':').unwrap().1)
+                .map(|u| (u, Alphanumeric.sample_string(&mut rng, 24)))
                 .collect(),
         )
     }
@@ -42,36 +54,56 @@ impl Credentials {
     }
 }
 
-/// A lab of throwaway credentials around a router to start: a random password per role, a
+/// A lab of throwaway credentials around a router to start: a random password per node, a
 /// free loopback port, the router's endpoint on it and a fresh directory for the files.
 pub struct Lab {
     pub creds: Credentials,
     pub port: u16,
     pub endpoint: String,
     pub dir: PathBuf,
+    scheme: &'static str,
 }
 
 impl Lab {
     /// A lab whose router will listen on `<scheme>/127.0.0.1:<port>`, files in
     /// [`fresh_dir`]`(name)`.
-    pub fn new(scheme: &str, name: &str) -> Lab {
+    pub fn new(scheme: &'static str, name: &str) -> Lab {
         let port = free_port().unwrap();
         Lab {
             creds: Credentials::generate(),
             port,
             endpoint: format!("{scheme}/127.0.0.1:{port}"),
             dir: fresh_dir(name),
+            scheme,
         }
     }
 
-    /// The shipped router config `template` (its `USERS_FILE` the lab's dictionary, and
-    /// `subs`) as a real `snakectl router` process on the lab's endpoint ([`start_router`]).
-    pub fn start_router(&self, template: &str, subs: &[(&str, &str)]) -> ChildProc {
+    /// The router config of [`NODES`] in `fleet`, written by a real `snakectl acl` (its
+    /// `USERS_FILE` the lab's dictionary, and `subs` replaced), as a real `snakectl router`
+    /// process on the lab's endpoint ([`start_router`]).
+    pub fn start_router(&self, fleet: &str, subs: &[(&str, &str)]) -> ChildProc {
+        let config = self.dir.join("router.json5");
+        let mut a: Vec<String> = ["acl", "--fleet", fleet, "--link", self.scheme, "--listen"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        a.push(self.endpoint.clone());
+        a.extend(["--out".into(), config.display().to_string()]);
+        a.extend(
+            NODES
+                .iter()
+                .flat_map(|n| ["--node".to_owned(), n.to_string()]),
+        );
+        let mut acl = ChildProc::spawn("acl", snakectl(), &a, &self.dir).unwrap();
+        let status = acl.wait_or_kill(Duration::from_secs(20));
+        assert!(status.is_some_and(|s| s.success()), "snakectl acl failed");
         let users = self.creds.write_dictionary(&self.dir).display().to_string();
-        let config = self.dir.join(Path::new(template).file_name().unwrap());
-        let mut all = vec![("USERS_FILE", users.as_str())];
-        all.extend_from_slice(subs);
-        instantiate(template, &all, &config);
+        let mut text = std::fs::read_to_string(&config).unwrap();
+        for (from, to) in [("USERS_FILE", users.as_str())].iter().chain(subs) {
+            assert!(text.contains(from), "the router config lacks {from}");
+            text = text.replace(from, to);
+        }
+        std::fs::write(&config, text).unwrap();
         start_router(&config, &self.endpoint, self.port, &self.dir)
     }
 }
@@ -135,20 +167,17 @@ pub fn spawn_node(c: &Cluster, name: &str, config: &Path, cmd: &str, extra: &[&s
 /// A well-formed policy of `fleet` with version `version`, from nobody entitled to send it.
 pub fn forged_policy(fleet: &str, version: u64) -> Vec<u8> {
     let spec = agents::envs::EnvArgs::default().spec().unwrap();
-    let n = spec.ram.spec().n_states;
-    encode(&Policy {
-        schema_version: SCHEMA_VERSION,
-        fleet: fleet.into(),
-        env_hash: spec.fingerprint(),
+    let p = Policy::constant(
+        fleet,
+        spec.fingerprint(),
         version,
+        spec.ram.spec().n_states,
+        0,
+    );
+    encode(&Policy {
         agent: "forged".into(),
-        actions: vec![0; n],
-        values: vec![0.0; n],
-        knownness: vec![1.0; n],
-        types: vec![0; n],
-        n_types: 1,
-        sim_transitions: 0,
-        real_transitions: 0,
+        knownness: vec![1.0; p.n_states()],
+        ..p
     })
     .unwrap()
 }
@@ -183,13 +212,15 @@ pub async fn start_learner_and_worker(
 }
 
 /// Stops `w0` and the learner and checks the learner's summary: `w0`'s and the `control`
-/// sender's transitions were folded, none of `intruders`', no real ones, nothing malformed.
+/// sender's transitions were folded, none of `intruders`', `real` real ones, nothing
+/// malformed. Returns the summary.
 pub fn stop_and_check_the_learner(
     c: &Cluster,
     learner: &mut ChildProc,
     w0: &mut ChildProc,
     intruders: &[&str],
-) {
+    real: u64,
+) -> serde_json::Value {
     let _ = c.summary(w0);
     let l = c.summary(learner);
     let per = l["per_worker"].as_object().unwrap();
@@ -201,8 +232,9 @@ pub fn stop_and_check_the_learner(
             "{intruder}'s transitions reached the learner"
         );
     }
-    assert_eq!(l["real_transitions"], 0);
+    assert_eq!(l["real_transitions"], real);
     assert_eq!(l["rejected"]["malformed"], 0);
+    l
 }
 
 /// The number of transitions in a [`forged_batch`].
@@ -210,6 +242,11 @@ pub const FORGED_TRANSITIONS: usize = 50;
 
 /// A well-formed batch of [`FORGED_TRANSITIONS`] transitions from `worker`.
 pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
+    encode(&forged(fleet, source, worker)).unwrap()
+}
+
+/// The [`TransitionBatch`] of [`forged_batch`], to be altered before it is encoded.
+pub fn forged(fleet: &str, source: Source, worker: &str) -> TransitionBatch<'static> {
     let spec = agents::envs::EnvArgs::default().spec().unwrap();
     let ts = vec![
         Transition {
@@ -221,17 +258,15 @@ pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
         };
         FORGED_TRANSITIONS
     ];
-    encode(
-        &BatchStamp {
-            fleet: fleet.into(),
-            env_hash: spec.fingerprint(),
-            source,
-            worker_id: worker.into(),
-            run_id: 1,
-        }
-        .batch(0, 0, 0, PackedTransitions::from_transitions(&ts)),
-    )
-    .unwrap()
+    BatchStamp {
+        fleet: fleet.into(),
+        env_hash: spec.fingerprint(),
+        source,
+        worker_id: worker.into(),
+        run_id: 1,
+    }
+    .batch(0, 0, 0, PackedTransitions::from_transitions(&ts))
+    .into_owned()
 }
 
 /// Puts a [`forged_batch`] from `worker` on its transition key of fleet `fleet`.

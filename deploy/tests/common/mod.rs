@@ -11,6 +11,19 @@ use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
+/// A policy of `fleet` for the default snake MDP (the robot bridge's) that always takes
+/// the fastest primitive.
+pub fn snake_policy(fleet: &str, version: u64) -> Policy {
+    let spec = sim::config::SimConfig::default().task().spec();
+    Policy::constant(
+        fleet,
+        spec.fingerprint(),
+        version,
+        spec.ram.spec().n_states,
+        7,
+    )
+}
+
 /// The snakectl binary under test.
 pub fn snakectl() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_snakectl"))

@@ -96,6 +96,10 @@ pub enum SendError<E: std::error::Error + 'static> {
     /// The store failed.
     #[error("resend store: {0}")]
     Store(#[source] E),
+    /// The run used every sequence number below `u64::MAX` (which the learner refuses):
+    /// start a new run.
+    #[error("the run's sequence numbers are exhausted")]
+    SeqExhausted,
 }
 
 /// A batch the store could not take yet: `(seq, transitions, payload)`.
@@ -202,6 +206,10 @@ impl<S: ResendStore> BatchSender<S> {
             return Ok(());
         }
         let seq = self.next_seq;
+        let next = seq
+            .checked_add(1)
+            .filter(|&n| n < u64::MAX)
+            .ok_or(SendError::SeqExhausted)?;
         let low_water = self.low_water();
         let payload = encode(&self.stamp.batch(
             seq,
@@ -211,7 +219,7 @@ impl<S: ResendStore> BatchSender<S> {
         ))?;
         let n = self.batch.len() as u64;
         self.batch.clear();
-        self.next_seq += 1;
+        self.next_seq = next;
         self.counters.batches_sent += 1;
         self.deferred.push_back((seq, n, payload));
         self.store_deferred()

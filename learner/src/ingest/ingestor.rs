@@ -1,7 +1,8 @@
-//! The per-batch path: decode, check, de-duplicate against the run's ledger, fold.
+//! The per-batch path: decode, check (the header, the key it arrived on, the sequence
+//! arithmetic), de-duplicate against the run's ledger, fold.
 
 use super::ledger::Admission;
-use super::reject::{check_header, check_transitions, Reject};
+use super::reject::{check_header, check_key, check_sequence, check_transitions, Reject};
 use super::state::IngestState;
 use agents::model::{RamError, RamSpec};
 use keyexprs::{decode, Ack, CodecError, Source, TransitionBatch, WorkerLag};
@@ -72,21 +73,24 @@ impl Ingestor {
         self.published_version = v;
     }
 
-    /// Decodes, checks and folds one payload. Rejections are counted here.
-    pub fn ingest(&mut self, payload: &[u8]) -> Result<IngestOutcome, Reject> {
-        let out = self.try_ingest(payload);
+    /// Decodes, checks and folds one payload that arrived on `key`. Rejections are counted
+    /// here.
+    pub fn ingest(&mut self, key: &str, payload: &[u8]) -> Result<IngestOutcome, Reject> {
+        let out = self.try_ingest(key, payload);
         if let Err(e) = &out {
             e.count(&mut self.state.rejected);
         }
         out
     }
 
-    fn try_ingest(&mut self, payload: &[u8]) -> Result<IngestOutcome, Reject> {
+    fn try_ingest(&mut self, key: &str, payload: &[u8]) -> Result<IngestOutcome, Reject> {
         let batch: TransitionBatch = decode(payload).map_err(|e| match e {
             CodecError::WrongSchema { got, .. } => Reject::WrongSchema { got },
             CodecError::Malformed(m) => Reject::Malformed(m),
         })?;
         check_header(&batch, &self.cfg)?;
+        check_key(&batch, key)?;
+        check_sequence(&batch)?;
         let ledger = self
             .state
             .workers

@@ -11,6 +11,13 @@ use std::collections::BTreeSet;
 /// How far past the first gap a run may get before batches are refused: bounds `ahead`.
 pub const MAX_AHEAD: u64 = 1 << 16;
 
+/// How far one batch's `low_water` may move a known run's settled mark: a sender's
+/// `low_water` retires only its own batches (the key names the sender), and a sim worker
+/// whose outbox drops batches during a long partition moves it by thousands, not billions.
+/// A new run has no mark, so any `low_water` starts it (a robot resending after the learner
+/// lost its checkpoint).
+pub const MAX_SETTLE_JUMP: u64 = 1 << 32;
+
 /// The state of one `(worker, run id)`.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RunLedger {
@@ -26,7 +33,8 @@ pub enum Admission {
     New,
     /// Already folded (or given up): drop it.
     Duplicate,
-    /// So far past the first gap that it would grow the ledger without bound.
+    /// So far past the first gap that it would grow the ledger without bound, or with a
+    /// `low_water` more than [`MAX_SETTLE_JUMP`] past the settled mark.
     TooFarAhead,
 }
 
@@ -36,7 +44,9 @@ impl RunLedger {
         let floor = self.next_seq.max(low_water);
         if seq < floor || self.ahead.contains(&seq) {
             Admission::Duplicate
-        } else if seq - floor >= MAX_AHEAD {
+        } else if seq - floor >= MAX_AHEAD
+            || low_water - self.next_seq.min(low_water) > MAX_SETTLE_JUMP
+        {
             Admission::TooFarAhead
         } else {
             Admission::New
@@ -51,9 +61,10 @@ impl RunLedger {
             self.ahead = self.ahead.split_off(&low_water);
         }
         if seq == self.next_seq {
-            self.next_seq += 1;
+            // `seq < u64::MAX` (checked at ingest), and `ahead` holds only admitted numbers.
+            self.next_seq = seq.saturating_add(1);
             while self.ahead.remove(&self.next_seq) {
-                self.next_seq += 1;
+                self.next_seq = self.next_seq.saturating_add(1);
             }
         } else {
             self.ahead.insert(seq);
@@ -112,5 +123,14 @@ mod tests {
         let l = RunLedger::default();
         assert_eq!(l.admit(MAX_AHEAD, 0), Admission::TooFarAhead);
         assert_eq!(l.admit(MAX_AHEAD, 1), Admission::New);
+    }
+
+    #[test]
+    fn low_water_moves_a_known_run_only_within_the_window() {
+        let mut l = RunLedger::default();
+        l.record(0, 0, 1);
+        let far = 1 + MAX_SETTLE_JUMP;
+        assert_eq!(l.admit(far, far), Admission::New);
+        assert_eq!(l.admit(far + 1, far + 1), Admission::TooFarAhead);
     }
 }

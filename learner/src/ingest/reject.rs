@@ -2,7 +2,7 @@
 //! kind of refusal.
 
 use super::IngestConfig;
-use keyexprs::{RejectCounts, TransitionBatch, SCHEMA_VERSION};
+use keyexprs::{FleetKeys, RejectCounts, TransitionBatch, SCHEMA_VERSION};
 use thiserror::Error;
 
 /// Why a batch was refused. Each kind has its own counter in [`RejectCounts`].
@@ -34,12 +34,23 @@ pub enum Reject {
         expected: String,
     },
     /// Decodes but holds a bad transition or an impossible sequence number.
-    #[error("invalid batch from {worker}: {reason}")]
+    #[error("invalid batch from {worker:?}: {reason}")]
     Invalid {
         /// The sender.
         worker: String,
         /// What was wrong.
         reason: String,
+    },
+    /// Its source or worker id is not the one its key names: a sender may speak only for
+    /// itself.
+    #[error("batch on key {key:?} says it is from {claimed_source} worker {worker:?}")]
+    KeyMismatch {
+        /// The key it arrived on.
+        key: String,
+        /// The source it claims.
+        claimed_source: &'static str,
+        /// The worker it claims.
+        worker: String,
     },
 }
 
@@ -52,6 +63,7 @@ impl Reject {
             Reject::WrongEnvHash { .. } => r.wrong_env_hash += 1,
             Reject::WrongFleet { .. } => r.wrong_fleet += 1,
             Reject::Invalid { .. } => r.invalid += 1,
+            Reject::KeyMismatch { .. } => r.key_mismatch += 1,
         }
     }
 
@@ -85,6 +97,41 @@ pub(super) fn check_header(batch: &TransitionBatch, cfg: &IngestConfig) -> Resul
     }
     keyexprs::check_segment("worker id", &batch.worker_id)
         .map_err(|e| Reject::invalid(batch, e.to_string()))
+}
+
+/// Checks that the batch speaks for the sender its key names: the key is this fleet's
+/// `transitions/<source>/<worker_id>` with the batch's own source and worker id.
+pub(super) fn check_key(batch: &TransitionBatch, key: &str) -> Result<(), Reject> {
+    let claimed = (batch.fleet.as_ref(), batch.source, batch.worker_id.as_ref());
+    if FleetKeys::transitions_sender(key) == Some(claimed) {
+        return Ok(());
+    }
+    Err(Reject::KeyMismatch {
+        key: key.to_owned(),
+        claimed_source: batch.source.as_str(),
+        worker: batch.worker_id.to_string(),
+    })
+}
+
+/// Checks the sequence arithmetic a batch asks for: `seq` and `low_water` below `u64::MAX`
+/// (so `seq + 1` never wraps) and `low_water <= seq + 1`. A sender holds every batch it has
+/// not been acknowledged, so while it sends `seq` its lowest held number is at most `seq`;
+/// `seq + 1` is the most a batch may settle.
+pub(super) fn check_sequence(batch: &TransitionBatch) -> Result<(), Reject> {
+    let reason = if batch.seq == u64::MAX || batch.low_water == u64::MAX {
+        "seq or low_water at u64::MAX"
+    } else if batch.low_water > batch.seq + 1 {
+        "low_water past seq + 1"
+    } else {
+        return Ok(());
+    };
+    Err(Reject::invalid(
+        batch,
+        format!(
+            "{reason} (seq {}, low_water {})",
+            batch.seq, batch.low_water
+        ),
+    ))
 }
 
 /// Checks every transition of a batch against the model's sizes.

@@ -14,6 +14,11 @@ const SPEC: RamSpec = RamSpec {
     n_outcomes: 3,
 };
 
+/// Worker `w0`'s key in fleet `f`: the one [`batch`]es come from.
+const W0: &str = "snake/f/v1/transitions/sim/w0";
+/// The robot `pi`'s key in fleet `f`.
+const PI: &str = "snake/f/v1/transitions/real/pi";
+
 fn ingestor() -> Ingestor {
     Ingestor::new(IngestConfig {
         fleet: "f".into(),
@@ -50,13 +55,13 @@ fn folds_dedups_and_acks() {
     let mut ing = ingestor();
     let b = encode(&batch(0, &[t(1, 1, 2), t(1, 1, 2), t(3, 0, 0)])).unwrap();
     assert_eq!(
-        ing.ingest(&b),
+        ing.ingest(W0, &b),
         Ok(IngestOutcome::Folded {
             source: Source::Sim,
             transitions: 3
         })
     );
-    assert_eq!(ing.ingest(&b), Ok(IngestOutcome::Duplicate));
+    assert_eq!(ing.ingest(W0, &b), Ok(IngestOutcome::Duplicate));
     assert_eq!(ing.state().sim.get(1, 1, 2), 2.0);
     assert_eq!(ing.state().sim.total(), 3.0);
     assert_eq!(ing.state().duplicates, 1);
@@ -98,29 +103,32 @@ fn each_bad_kind_has_its_counter_and_leaves_counts_alone() {
         ..t(0, 0, 0)
     }]);
     let garbage = [&[SCHEMA_VERSION as u8][..], b"garbage"].concat();
-    assert!(matches!(ing.ingest(&garbage), Err(Reject::Malformed(_))));
     assert!(matches!(
-        ing.ingest(&encode(&schema).unwrap()),
+        ing.ingest(W0, &garbage),
+        Err(Reject::Malformed(_))
+    ));
+    assert!(matches!(
+        ing.ingest(W0, &encode(&schema).unwrap()),
         Err(Reject::WrongSchema { got: 9 })
     ));
     assert!(matches!(
-        ing.ingest(&encode(&hash).unwrap()),
+        ing.ingest(W0, &encode(&hash).unwrap()),
         Err(Reject::WrongEnvHash { got: 7, .. })
     ));
     assert!(matches!(
-        ing.ingest(&encode(&fleet).unwrap()),
+        ing.ingest(W0, &encode(&fleet).unwrap()),
         Err(Reject::WrongFleet { .. })
     ));
     assert!(matches!(
-        ing.ingest(&encode(&bad_state).unwrap()),
+        ing.ingest(W0, &encode(&bad_state).unwrap()),
         Err(Reject::Invalid { .. })
     ));
     assert!(matches!(
-        ing.ingest(&encode(&nan).unwrap()),
+        ing.ingest(W0, &encode(&nan).unwrap()),
         Err(Reject::Invalid { .. })
     ));
     assert!(matches!(
-        ing.ingest(&encode(&flung).unwrap()),
+        ing.ingest(W0, &encode(&flung).unwrap()),
         Err(Reject::Invalid { .. })
     ));
     assert_eq!(
@@ -130,12 +138,13 @@ fn each_bad_kind_has_its_counter_and_leaves_counts_alone() {
             wrong_schema: 1,
             wrong_env_hash: 1,
             wrong_fleet: 1,
-            invalid: 3
+            invalid: 3,
+            key_mismatch: 0,
         }
     );
     assert_eq!(ing.state().sim.total(), 0.0);
     assert!(ing.take_acks().is_empty());
-    assert!(ing.ingest(&encode(&good).unwrap()).is_ok());
+    assert!(ing.ingest(W0, &encode(&good).unwrap()).is_ok());
     assert_eq!(ing.state().sim.total(), 1.0);
 }
 
@@ -145,8 +154,8 @@ fn real_counts_stay_apart_and_merge_weighted() {
     let mut real = batch(0, &[t(2, 1, 1)]);
     real.source = Source::Real;
     real.worker_id = Cow::Borrowed("pi");
-    ing.ingest(&encode(&real).unwrap()).unwrap();
-    ing.ingest(&encode(&batch(0, &[t(2, 1, 1)])).unwrap())
+    ing.ingest(PI, &encode(&real).unwrap()).unwrap();
+    ing.ingest(W0, &encode(&batch(0, &[t(2, 1, 1)])).unwrap())
         .unwrap();
     assert_eq!(ing.state().real.total(), 1.0);
     assert_eq!(ing.state().sim.total(), 1.0);
@@ -165,9 +174,98 @@ fn lag_is_tracked_per_worker() {
         ing.set_published_version(published);
         let mut b = batch(seq as u64, &[t(0, 0, 0)]);
         b.policy_version = acted;
-        ing.ingest(&encode(&b).unwrap()).unwrap();
+        ing.ingest(W0, &encode(&b).unwrap()).unwrap();
     }
     let lag = &ing.lag()[0];
     assert_eq!((lag.min, lag.max, lag.batches), (0, 4, 3));
     assert!((lag.mean - 5.0 / 3.0).abs() < 1e-12);
+}
+
+/// The robot's batch `seq` of run 1 (all below it settled), with one transition.
+fn robot_batch(seq: u64) -> TransitionBatch<'static> {
+    let mut b = batch(seq, &[t(2, 1, 1)]);
+    b.low_water = seq;
+    b.source = Source::Real;
+    b.worker_id = Cow::Borrowed("pi");
+    b
+}
+
+#[test]
+fn a_batch_speaks_only_for_the_sender_its_key_names() {
+    let mut ing = ingestor();
+    // A sim worker's batch that says it is real, on the sim worker's own key.
+    let mut spoof = batch(0, &[t(1, 0, 0)]);
+    spoof.source = Source::Real;
+    // A sim worker that names the robot and pushes its low_water far ahead.
+    let mut impersonation = robot_batch(999);
+    impersonation.source = Source::Sim;
+    impersonation.low_water = 999;
+    let good = encode(&batch(0, &[t(1, 0, 0)])).unwrap();
+    for (key, b) in [
+        (W0, encode(&spoof).unwrap()),
+        (W0, encode(&impersonation).unwrap()),
+        (PI, good.clone()),
+        ("snake/other/v1/transitions/sim/w0", good.clone()),
+        ("snake/f/v1/ack/w0", good.clone()),
+    ] {
+        assert!(
+            matches!(ing.ingest(key, &b), Err(Reject::KeyMismatch { .. })),
+            "{key}"
+        );
+    }
+    assert_eq!(ing.state().rejected.key_mismatch, 5);
+    assert_eq!(ing.state().rejected.total(), 5);
+    assert_eq!(ing.state().real.total() + ing.state().sim.total(), 0.0);
+    assert!(
+        ing.state().workers.is_empty(),
+        "a rejected batch opened a ledger"
+    );
+    // The robot's own batch is folded, not taken for a duplicate; a run the learner does
+    // not know starts wherever its sender stands (a journal resent to a learner that lost
+    // its checkpoint).
+    assert_eq!(
+        ing.ingest(PI, &encode(&robot_batch(1 << 40)).unwrap()),
+        Ok(IngestOutcome::Folded {
+            source: Source::Real,
+            transitions: 1
+        })
+    );
+}
+
+#[test]
+fn sequence_arithmetic_is_checked_not_wrapped() {
+    let mut ing = ingestor();
+    let mut at_max = batch(u64::MAX, &[t(0, 0, 0)]);
+    at_max.low_water = 0;
+    let mut low_at_max = batch(5, &[t(0, 0, 0)]);
+    low_at_max.low_water = u64::MAX;
+    let mut past_itself = batch(5, &[t(0, 0, 0)]);
+    past_itself.low_water = 7;
+    for b in [at_max, low_at_max, past_itself] {
+        assert!(matches!(
+            ing.ingest(W0, &encode(&b).unwrap()),
+            Err(Reject::Invalid { .. })
+        ));
+    }
+    assert_eq!(ing.state().rejected.invalid, 3);
+    // low_water = seq + 1 is the most a batch may settle, and it may.
+    let mut settles_itself = batch(5, &[t(0, 0, 0)]);
+    settles_itself.low_water = 6;
+    assert!(ing.ingest(W0, &encode(&settles_itself).unwrap()).is_ok());
+    assert_eq!(ing.state().sim.total(), 1.0);
+}
+
+#[test]
+fn the_sender_strings_in_a_rejection_are_escaped() {
+    let mut ing = ingestor();
+    let key = "snake/f/v1/transitions/sim/w0\nforged log line";
+    let err = ing
+        .ingest(key, &encode(&batch(0, &[t(0, 0, 0)])).unwrap())
+        .unwrap_err();
+    let mut bad_id = batch(0, &[t(0, 0, 0)]);
+    bad_id.worker_id = Cow::Borrowed("w0\u{1b}[2J\nforged");
+    let err2 = ing.ingest(W0, &encode(&bad_id).unwrap()).unwrap_err();
+    for e in [err.to_string(), err2.to_string()] {
+        assert!(!e.contains('\n') && !e.contains('\u{1b}'), "{e}");
+    }
 }

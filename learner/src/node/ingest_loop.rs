@@ -17,21 +17,21 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use zenoh::bytes::ZBytes;
 use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
-/// Subscribes to every worker's transitions; the callback only queues each payload, so it
-/// never blocks Zenoh's receive thread.
+/// Subscribes to every worker's transitions; the callback only queues each sample (its key
+/// names the sender, its payload is the batch), so it never blocks Zenoh's receive thread.
 pub(super) async fn subscribe(
     session: &Session,
     keys: &FleetKeys,
-) -> anyhow::Result<(Subscriber<()>, Receiver<ZBytes>)> {
-    let (batch_tx, batch_rx) = mpsc::channel::<ZBytes>();
+) -> anyhow::Result<(Subscriber<()>, Receiver<Sample>)> {
+    let (batch_tx, batch_rx) = mpsc::channel::<Sample>();
     let subscriber = session
         .declare_subscriber(keys.all_transitions())
         .callback(move |s| {
-            let _ = batch_tx.send(s.payload().clone());
+            let _ = batch_tx.send(s);
         })
         .await
         .map_err(anyhow::Error::from_boxed)?;
@@ -41,7 +41,7 @@ pub(super) async fn subscribe(
 /// The ingest thread's state.
 pub(super) struct IngestLoop {
     pub(super) ingestor: Ingestor,
-    pub(super) rx: Receiver<ZBytes>,
+    pub(super) rx: Receiver<Sample>,
     /// Requests to the policy maker; `None` once it is told to stop.
     pub(super) maker_tx: Option<Sender<PolicyRequest>>,
     pub(super) session: Session,
@@ -74,13 +74,13 @@ impl IngestLoop {
         let mut stats_at = self.total();
         loop {
             match self.rx.recv_timeout(Duration::from_millis(5)) {
-                Ok(payload) => self.ingest(&payload),
+                Ok(sample) => self.ingest(&sample),
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
             if stop.load(Ordering::Acquire) {
-                while let Ok(payload) = self.rx.try_recv() {
-                    self.ingest(&payload);
+                while let Ok(sample) = self.rx.try_recv() {
+                    self.ingest(&sample);
                 }
                 break;
             }
@@ -126,8 +126,9 @@ impl IngestLoop {
         s.sim_transitions + s.real_transitions
     }
 
-    fn ingest(&mut self, payload: &ZBytes) {
-        if let Err(e) = self.ingestor.ingest(&payload.to_bytes()) {
+    fn ingest(&mut self, sample: &Sample) {
+        let key = sample.key_expr().as_str();
+        if let Err(e) = self.ingestor.ingest(key, &sample.payload().to_bytes()) {
             tracing::warn!("rejected a batch: {e}");
         }
     }

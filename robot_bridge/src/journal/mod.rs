@@ -58,6 +58,9 @@ pub enum JournalError {
     /// A file-system error.
     #[error("journal i/o: {0}")]
     Io(#[from] std::io::Error),
+    /// The newest segment's id has no successor (a segment file named `ffffffffffffffff`).
+    #[error("journal segment id {0:#x} has no successor: move the journal directory aside")]
+    SegmentIdsExhausted(u64),
 }
 
 /// One journaled, unacknowledged batch.
@@ -280,7 +283,13 @@ impl Journal {
     }
 
     fn open_segment(&mut self) -> Result<(), JournalError> {
-        let id = self.segments.back().map_or(0, |s| s.id + 1);
+        let id = match self.segments.back() {
+            None => 0,
+            Some(s) => {
+                s.id.checked_add(1)
+                    .ok_or(JournalError::SegmentIdsExhausted(s.id))?
+            }
+        };
         let path = segment_path(&self.dir, id);
         let mut f = OpenOptions::new()
             .create_new(true)
@@ -315,7 +324,9 @@ impl Journal {
                     self.counters.acked_batches += 1;
                     self.counters.acked_transitions += p.transitions;
                     if let Some(s) = self.segments.iter_mut().find(|s| s.id == p.segment) {
-                        s.live -= 1;
+                        // Each pending record counted once in its segment's `live`.
+                        debug_assert!(s.live > 0, "segment {} live count", s.id);
+                        s.live = s.live.saturating_sub(1);
                     }
                 }
             }

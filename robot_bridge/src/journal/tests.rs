@@ -191,3 +191,22 @@ fn batches_of_schema_2_are_upgraded_not_lost() {
     assert_eq!(j.unacked_transitions(), 0);
     fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_segment_id_without_successor_is_an_error_not_a_wrap() {
+    let dir = tmp("ids");
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 20, true).unwrap();
+    j.append(1, 0, 3, &batch_bytes(1, 0, 3)).unwrap();
+    drop(j);
+    fs::rename(segment_path(&dir, 0), segment_path(&dir, u64::MAX)).unwrap();
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 20, true).unwrap();
+    assert_eq!(j.counters.recovered_batches, 1);
+    let err = j.append(1, 1, 3, &batch_bytes(1, 1, 3)).unwrap_err();
+    assert!(
+        matches!(err, JournalError::SegmentIdsExhausted(u64::MAX)),
+        "{err}"
+    );
+    // Nothing was lost: the recovered batch is still pending.
+    assert_eq!(j.unacked_transitions(), 3);
+    fs::remove_dir_all(&dir).unwrap();
+}

@@ -2,7 +2,7 @@
 //! a bridge with a peer session connected to it.
 
 use keyexprs::runtime::{free_port, Mode, ZenohArgs};
-use keyexprs::{Policy, SCHEMA_VERSION};
+use keyexprs::Policy;
 use robot_bridge::{Bridge, BridgeConfig};
 use sim::config::SimConfig;
 use std::path::PathBuf;
@@ -25,21 +25,13 @@ pub fn config(name: &str) -> BridgeConfig {
 /// A policy for the default snake MDP that always takes the fastest primitive.
 pub fn policy(fleet: &str, version: u64) -> Policy {
     let spec = SimConfig::default().task().spec();
-    let n = spec.ram.spec().n_states;
-    Policy {
-        schema_version: SCHEMA_VERSION,
-        fleet: fleet.into(),
-        env_hash: spec.fingerprint(),
+    Policy::constant(
+        fleet,
+        spec.fingerprint(),
         version,
-        agent: "test".into(),
-        actions: vec![7; n],
-        values: vec![0.0; n],
-        knownness: vec![0.0; n],
-        types: vec![0; n],
-        n_types: 1,
-        sim_transitions: 0,
-        real_transitions: 0,
-    }
+        spec.ram.spec().n_states,
+        7,
+    )
 }
 
 /// A bridge of `fleet` with `cfg`, listening on a free loopback port, and a peer session

@@ -8,7 +8,7 @@ use crate::{FLEET, POOL_BATCHES};
 use agents::envs::{EnvArgs, EnvKind};
 use agents::model::{Displacement, EnvSpec, Transition};
 use anyhow::{bail, ensure};
-use keyexprs::{encode, BatchStamp, PackedTransitions, Source};
+use keyexprs::{encode, BatchStamp, FleetKeys, PackedTransitions, Source};
 use learner::{IngestConfig, IngestOutcome, Ingestor};
 use std::time::{Duration, Instant};
 
@@ -72,6 +72,7 @@ fn rate(spec: &EnvSpec, pool: &[PackedTransitions<'_>], seconds: f64) -> anyhow:
         env_hash,
         spec: *spec.ram.spec(),
     });
+    let key = FleetKeys::new(FLEET)?.transitions(Source::Sim, "core")?;
     let (mut folded, mut busy, mut run_id) = (0u64, Duration::ZERO, 0u64);
     while busy.as_secs_f64() < seconds {
         run_id += 1;
@@ -93,7 +94,7 @@ fn rate(spec: &EnvSpec, pool: &[PackedTransitions<'_>], seconds: f64) -> anyhow:
             .collect::<Result<Vec<_>, _>>()?;
         let started = Instant::now();
         for p in &payloads {
-            match ingestor.ingest(p)? {
+            match ingestor.ingest(&key, p)? {
                 IngestOutcome::Folded { transitions, .. } => folded += transitions as u64,
                 IngestOutcome::Duplicate => bail!("a fresh batch was taken for a duplicate"),
             }
