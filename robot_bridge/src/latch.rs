@@ -5,8 +5,9 @@
 //! on the robot) removes it. A latch file that cannot be read still counts as set: in doubt,
 //! the robot stays vented.
 
+use atomic_write_file::AtomicWriteFile;
 use serde::{Deserialize, Serialize};
-use std::fs::{self, File, OpenOptions};
+use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -73,18 +74,10 @@ impl EStopLatch {
     /// Sets it durably: the record is written to a temp file, fsynced, renamed over the
     /// latch, and the directory fsynced.
     pub fn set(&self, record: &LatchRecord) -> std::io::Result<()> {
-        let dir = self.dir();
-        fs::create_dir_all(dir)?;
-        let tmp = self.path.with_extension("latch-tmp");
-        let mut f = OpenOptions::new()
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&tmp)?;
+        fs::create_dir_all(self.dir())?;
+        let mut f = AtomicWriteFile::open(&self.path)?;
         f.write_all(&serde_json::to_vec(record)?)?;
-        f.sync_all()?;
-        fs::rename(&tmp, &self.path)?;
-        File::open(dir)?.sync_all()
+        f.commit()
     }
 
     /// Clears it durably (the file removed, the directory fsynced).

@@ -23,8 +23,6 @@ pub(super) struct Observed {
     pub acked: HashMap<(String, u64), u64>,
     /// Largest sim_transitions of any policy.
     pub max_policy_transitions: u64,
-    /// Run ids of the robot bridge seen.
-    pub robot_runs: HashSet<u64>,
     /// Run ids of bridge processes since killed.
     pub dead_robot_runs: HashSet<u64>,
     /// Real transitions first seen from a killed bridge process's run: a later process
@@ -47,7 +45,6 @@ impl Observed {
             recent: VecDeque::new(),
             acked: HashMap::new(),
             max_policy_transitions: 0,
-            robot_runs: HashSet::new(),
             dead_robot_runs: HashSet::new(),
             real_from_journal: 0,
             journaled: HashMap::new(),
@@ -116,10 +113,8 @@ pub(super) fn robot_killed(
     read_journal(obs, journal)?;
     {
         let mut o = lock(obs);
-        let seen = o.robot_runs.iter().copied();
-        let runs: Vec<u64> = seen
-            .chain(o.journaled.keys().map(|&(run, _)| run))
-            .collect();
+        // `journaled` holds every robot batch seen on the wire or read from the files.
+        let runs: Vec<u64> = o.journaled.keys().map(|&(run, _)| run).collect();
         o.dead_robot_runs.extend(runs);
     }
     Ok(tap_counts(obs, &[ROBOT]))
@@ -184,7 +179,6 @@ pub(super) async fn subscribe(
             };
             if let Some((run, seq)) = robot_batch {
                 o.journaled.insert((run, seq), transitions as u64);
-                o.robot_runs.insert(run);
                 if o.dead_robot_runs.contains(&run) {
                     o.real_from_journal += transitions as u64;
                 }
