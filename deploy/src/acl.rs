@@ -324,14 +324,17 @@ impl Roster {
     /// `USERS_FILE` and, for TLS, the certificate placeholders `CA_FILE`, `ROUTER_CERT_FILE`
     /// and `ROUTER_KEY_FILE` (replace them; see deploy/README.md).
     pub fn router_config(&self, link: Link, listen: &str) -> anyhow::Result<String> {
-        let mut transport = json!({ "auth": { "usrpwd": { "dictionary_file": "USERS_FILE" } } });
+        let mut transport = json!({
+            "auth": { "usrpwd": { "dictionary_file": "USERS_FILE" } },
+            "link": { "rx": { "max_message_size": keyexprs::runtime::MAX_MESSAGE_BYTES } },
+        });
         if link == Link::Tls {
-            transport["link"] = json!({ "tls": {
+            transport["link"]["tls"] = json!({
                 "root_ca_certificate": "CA_FILE",
                 "listen_certificate": "ROUTER_CERT_FILE",
                 "listen_private_key": "ROUTER_KEY_FILE",
                 "enable_mtls": true,
-            }});
+            });
         }
         let config = json!({
             "mode": "router",

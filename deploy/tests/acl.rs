@@ -204,6 +204,8 @@ async fn only_the_pose_role_moves_the_robot() {
     let _router = rig.start_router(FLEET, &[]);
     let mut cfg = BridgeConfig {
         pose: PoseSourceKind::Zenoh,
+        // One policy, offered once below: its permit must outlast the test.
+        policy_max_age_s: 60.0,
         ..BridgeConfig::default()
     };
     cfg.journal.dir = rig.dir.join("journal");

@@ -5,39 +5,12 @@
 
 mod common;
 
+use common::robot::{bridge, next_stats, robot_config, wait_stats};
 use common::{snake_policy, Cluster};
-use keyexprs::runtime::ChildProc;
-use keyexprs::{encode, from_json, BridgeStats, Role, SafetyState};
+use keyexprs::{encode, Role, SafetyState};
 use std::time::{Duration, Instant};
 
 const FLEET: &str = "estop-latch";
-
-type Samples =
-    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
-
-/// The next robot stats within `limit`.
-async fn next_stats(sub: &Samples, limit: Duration) -> BridgeStats {
-    let sample = tokio::time::timeout(limit, sub.recv_async())
-        .await
-        .expect("no robot stats in time")
-        .unwrap();
-    from_json(&sample.payload().to_bytes()).unwrap()
-}
-
-/// Reads robot stats until one satisfies `ok` (bounded).
-async fn wait_stats(
-    sub: &Samples,
-    limit: Duration,
-    ok: impl Fn(&BridgeStats) -> bool,
-) -> BridgeStats {
-    let deadline = Instant::now() + limit;
-    loop {
-        let s = next_stats(sub, deadline.saturating_duration_since(Instant::now())).await;
-        if ok(&s) {
-            return s;
-        }
-    }
-}
 
 /// `snakectl estop <action> --robot pi`, which must exit 0 within 20 s; its summary.
 fn estop(c: &Cluster, action: &str) -> serde_json::Value {
@@ -49,39 +22,17 @@ fn estop(c: &Cluster, action: &str) -> serde_json::Value {
     c.finished(&mut cli, Duration::from_secs(20))
 }
 
-fn bridge(c: &Cluster, config: &std::path::Path) -> ChildProc {
-    c.spawn(
-        "pi",
-        &["robot-bridge"],
-        &["--config", &config.display().to_string()],
-    )
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn an_estop_holds_across_a_bridge_restart_until_released() {
     let c = Cluster::new(FLEET).await;
-    let config = c.dir.join("bridge.json");
+    let (config, stats) = robot_config(&c).await;
     let journal = c.dir.join("state");
-    std::fs::write(
-        &config,
-        serde_json::json!({
-            "stats_interval_ms": 100,
-            "journal": { "dir": journal },
-        })
-        .to_string(),
-    )
-    .unwrap();
-    let stats = c
-        .session
-        .declare_subscriber(c.keys.stats(Role::Robot, "pi").unwrap())
-        .await
-        .unwrap();
-    // The policy, re-published as a learner would.
+    // The policy, re-issued as a learner would (freshly stamped each time).
     let (session, key) = (c.session.clone(), c.keys.policy());
-    let policy = encode(&snake_policy(FLEET, 1)).unwrap();
     let publishing = tokio::spawn(async move {
         loop {
-            let _ = session.put(&key, policy.clone()).await;
+            let policy = encode(&snake_policy(FLEET, 1)).unwrap();
+            let _ = session.put(&key, policy).await;
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
     });

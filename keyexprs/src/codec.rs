@@ -139,6 +139,7 @@ mod tests {
             n_types: 2,
             sim_transitions: 10,
             real_transitions: 2,
+            issued_at_unix_ms: 1_765_000_000_000,
         }
     }
 

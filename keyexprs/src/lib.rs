@@ -38,6 +38,13 @@ pub use robot::{
 pub use stats::{LearnerStats, RejectCounts, WorkerLag, WorkerStats};
 pub use upgrade::{upgrade_batch, TransitionBatchV1, TRANSITION_BYTES_V1};
 
+/// Milliseconds since the Unix epoch on this machine's clock (0 before 1970).
+pub fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
+}
+
 /// A fresh random run id for this process (sequence numbers restart with it).
 pub fn new_run_id() -> u64 {
     use std::hash::BuildHasher;

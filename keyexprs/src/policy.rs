@@ -30,6 +30,10 @@ pub struct Policy {
     pub sim_transitions: u64,
     /// Real transitions the model rests on.
     pub real_transitions: u64,
+    /// When the learner issued this copy, in ms since the Unix epoch on its clock: when it
+    /// made the policy, or re-issued it unchanged on its permit cadence. A robot acts only
+    /// on a policy issued within its `policy_max_age_s` (the dead-man permit).
+    pub issued_at_unix_ms: u64,
 }
 
 impl Policy {
@@ -56,6 +60,7 @@ impl Policy {
             n_types: 1,
             sim_transitions: 0,
             real_transitions: 0,
+            issued_at_unix_ms: crate::unix_ms(),
         }
     }
 

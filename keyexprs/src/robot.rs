@@ -152,7 +152,7 @@ pub struct BridgeStats {
     pub estops: u64,
     /// Primitives cut short by a safe stop (no transition is made of them).
     pub aborted_primitives: u64,
-    /// Age of the held policy, s (-1: none).
+    /// Age of the held policy since the learner issued it, s (-1: none): the dead-man permit.
     pub policy_age_s: f64,
     /// Age of the last pose, s (-1: none).
     pub pose_age_s: f64,

@@ -77,6 +77,22 @@ pub struct LearnerStats {
     pub rejected: RejectCounts,
     /// Per-worker policy lag.
     pub lag: Vec<WorkerLag>,
+    /// Health: seconds since the checkpoint was last known current, written or unchanged
+    /// (`None`: not checkpointing, or no checkpoint written yet).
+    #[serde(default)]
+    pub checkpoint_age_s: Option<f64>,
+    /// Health: checkpoint writes that failed (acknowledgements are held back meanwhile).
+    #[serde(default)]
+    pub checkpoint_failures: u64,
+    /// Health: whether the policy-maker (planner) thread runs.
+    #[serde(default)]
+    pub planner_alive: bool,
+    /// Health: seconds since the last policy was made (`None`: none yet).
+    #[serde(default)]
+    pub last_plan_age_s: Option<f64>,
+    /// Health: how long the last policy's update and plan took, in seconds.
+    #[serde(default)]
+    pub last_plan_s: Option<f64>,
 }
 
 /// A sim worker's (or the robot bridge's) stats.

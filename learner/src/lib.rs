@@ -11,6 +11,7 @@
 
 pub mod checkpoint;
 pub mod curve;
+pub mod fault_switch;
 mod ingest;
 mod node;
 mod policy_maker;

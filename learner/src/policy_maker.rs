@@ -74,6 +74,7 @@ impl PolicyMaker {
             n_types: self.agent.n_types() as u32,
             sim_transitions: req.sim_transitions,
             real_transitions: req.real_transitions,
+            issued_at_unix_ms: keyexprs::unix_ms(),
         })
     }
 }

@@ -52,6 +52,16 @@ impl Rig {
     /// The learner process (resuming from `checkpoint` if given), connected to this rig;
     /// its stdout goes to `<dir>/<name>.out`, its stderr to `<dir>/<name>.log`.
     fn spawn_learner(&self, name: &str, checkpoint: Option<&Path>) -> ChildProc {
+        self.spawn_learner_with(name, checkpoint, &[])
+    }
+
+    /// [`Rig::spawn_learner`] with `env` added to the learner's environment.
+    fn spawn_learner_with(
+        &self,
+        name: &str,
+        checkpoint: Option<&Path>,
+        env: &[(&str, &str)],
+    ) -> ChildProc {
         let mut args = ZenohArgs::client_of(&self.fleet, &self.endpoint).to_cli();
         args.extend(
             [
@@ -69,7 +79,7 @@ impl Rig {
             args.push(c.display().to_string());
         }
         let exe = Path::new(env!("CARGO_BIN_EXE_learner"));
-        ChildProc::spawn(name, exe, &args, &self.dir).unwrap()
+        ChildProc::spawn_with_env(name, exe, &args, env, &self.dir).unwrap()
     }
 
     /// A rig with a learner (no checkpoint) up.
@@ -83,20 +93,22 @@ impl Rig {
     /// Waits (bounded) for the learner's liveliness token: its subscriber is up then.
     async fn wait_alive(&self) {
         let deadline = Instant::now() + Duration::from_secs(15);
-        loop {
-            let replies = self
-                .session
-                .liveliness()
-                .get(self.keys.alive(Role::Learner, "learner").unwrap())
-                .timeout(Duration::from_millis(300))
-                .await
-                .unwrap();
-            if replies.recv_async().await.is_ok() {
-                return;
-            }
+        while !self.learner_visible().await {
             assert!(Instant::now() < deadline, "learner never came up");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
+    }
+
+    /// Whether the learner's liveliness token answers (within 300 ms).
+    async fn learner_visible(&self) -> bool {
+        let replies = self
+            .session
+            .liveliness()
+            .get(self.keys.alive(Role::Learner, "learner").unwrap())
+            .timeout(Duration::from_millis(300))
+            .await
+            .unwrap();
+        replies.recv_async().await.is_ok()
     }
 
     /// A good batch of `n` transitions drawn from the grid.
@@ -314,4 +326,71 @@ async fn a_plain_zenoh_client_reads_the_json_policy_and_stats() {
     let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
     assert_eq!(v["sim_transitions"], 500);
     stop(learner);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_planner_panic_ends_the_learner_within_a_second_and_its_liveliness_with_it() {
+    let rig = Rig::new("panic").await;
+    let switch = [("SNAKE_FAULT_SWITCHES", "planner_panic")];
+    let mut learner = rig.spawn_learner_with("learner", None, &switch);
+    rig.wait_alive().await;
+    // The first batch makes the ingest thread ask for a policy within 50 ms; the armed
+    // planner panics on that request.
+    rig.send_batch(1, 0, 100);
+    let sent = Instant::now();
+    let status = learner
+        .wait_or_kill(Duration::from_secs(10))
+        .expect("the learner outlived its planner");
+    let exited_after = sent.elapsed();
+    assert_eq!(
+        status.code(),
+        Some(keyexprs::runtime::EXIT_PANIC),
+        "{status:?}"
+    );
+    assert!(
+        exited_after < Duration::from_secs(1),
+        "exited {exited_after:?} after the batch"
+    );
+    let log = std::fs::read_to_string(rig.dir.join("learner.log")).unwrap();
+    assert!(log.contains("fault switch planner_panic"), "{log}");
+    let deadline = Instant::now() + Duration::from_secs(2);
+    while rig.learner_visible().await {
+        assert!(
+            Instant::now() < deadline,
+            "the dead learner's token is still visible"
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_stats_report_checkpoint_and_planner_health() {
+    let rig = Rig::new("health").await;
+    let learner = rig.spawn_learner("learner", Some(&rig.dir.join("learner.ckpt")));
+    rig.wait_alive().await;
+    rig.send_batch(1, 0, 100);
+    let st = rig
+        .wait_stats(|s| s.policy_version >= 1 && s.checkpoint_age_s.is_some())
+        .await;
+    assert!(st.planner_alive);
+    assert_eq!(st.checkpoint_failures, 0);
+    // Checkpointed on the 100 ms ack cadence; stats every 100 ms.
+    assert!(st.checkpoint_age_s.unwrap() < 1.0, "{st:?}");
+    assert!(st.last_plan_age_s.is_some_and(|a| a < 10.0), "{st:?}");
+    assert!(st.last_plan_s.is_some_and(|t| t >= 0.0), "{st:?}");
+    stop(learner);
+
+    // A checkpoint that can no longer be written (its directory became a file) is counted,
+    // and the age of the last good one grows.
+    let dir = rig.dir.join("state");
+    std::fs::create_dir(&dir).unwrap();
+    let learner = rig.spawn_learner("blocked", Some(&dir.join("learner.ckpt")));
+    rig.wait_alive().await;
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::write(&dir, b"not a directory").unwrap();
+    rig.send_batch(2, 0, 100);
+    let st = rig.wait_stats(|s| s.checkpoint_failures >= 5).await;
+    // Five failures on the 100 ms cadence: the last good checkpoint is at least 0.4 s old.
+    assert!(st.checkpoint_age_s.is_none_or(|a| a >= 0.4), "{st:?}");
+    assert!(st.planner_alive);
+    drop(learner);
 }

@@ -19,7 +19,11 @@ pub struct BridgeConfig {
     pub control_hz: f64,
     /// Upper bound of |duty cycle| commanded to any valve, in (0, 1]. Default 0.9.
     pub max_duty: f64,
-    /// A policy older than this (s since received) brings a safe stop. Default 30.
+    /// The dead-man permit: a policy issued longer ago than this (s, by the learner's stamp,
+    /// and never less than since it arrived) brings a safe stop. A live learner re-issues
+    /// its policy every `--permit-interval-ms` (1 s), so this is how long the robot goes on
+    /// after the learner, or the link to it, stops. The learner's and the robot's clocks
+    /// must agree to well within it (run chrony or systemd-timesyncd on both). Default 5.
     pub policy_max_age_s: f64,
     /// A pose older than this (s) brings a safe stop. Default 0.25.
     pub pose_timeout_s: f64,
@@ -52,7 +56,7 @@ impl Default for BridgeConfig {
             sim_config: None,
             control_hz: 60.0,
             max_duty: 0.9,
-            policy_max_age_s: 30.0,
+            policy_max_age_s: 5.0,
             pose_timeout_s: 0.25,
             wall_margin_m: 0.24,
             estop_file: None,

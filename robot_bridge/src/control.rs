@@ -56,7 +56,7 @@ pub struct ControlStatus {
     pub jitter: JitterStats,
     /// The policy version acted on.
     pub policy_version: u64,
-    /// Age of the held policy.
+    /// Age of the held policy, since the learner issued it ([`crate::inputs::HeldPolicy::age`]).
     pub policy_age: Option<Duration>,
     /// Age of the last pose.
     pub pose_age: Option<Duration>,
@@ -255,9 +255,7 @@ impl Controller {
             estop_latched: self.inputs.estop_latched.load(Ordering::Acquire),
             hardware_fault: self.hardware_fault,
             pose_age: pose.map(|(_, t)| now.saturating_duration_since(t)),
-            policy_age: policy
-                .as_ref()
-                .map(|h| now.saturating_duration_since(h.received)),
+            policy_age: policy.as_ref().map(|h| h.age(now)),
             journal_full: self.inputs.journal_full.load(Ordering::Acquire),
             awaiting_reset: self.awaiting_reset,
         };
@@ -405,7 +403,7 @@ impl Controller {
                 s.jitter
             },
             policy_version: policy.as_ref().map_or(0, |h| h.policy.version),
-            policy_age: policy.map(|h| now.saturating_duration_since(h.received)),
+            policy_age: policy.map(|h| h.age(now)),
             pose_age: pose.map(|(_, t)| now.saturating_duration_since(t)),
             curvature: self.curvature,
             estop_vented_at: self.estop_vented_at,

@@ -1,9 +1,10 @@
 //! The control loop's inputs: the shared state it reads ([`Inputs`]) and everything that
 //! writes it.
 //!
-//! - **Zenoh** (callbacks, never blocking): `policy` and a `policy/latest` query at start (a
-//!   policy is taken when its fleet, env-spec hash and sizes match and it is not older than
-//!   the one held), `cmd/estop`, `pose/<id>` (when the pose comes from Zenoh), and the
+//! - **Zenoh** (callbacks, never blocking): `policy`, and a `policy/latest` query at start
+//!   and again each second while no policy is held or the held one is past half its permit
+//!   (a policy is taken when its fleet, env-spec hash and sizes match, its issue stamp is not
+//!   in the future, and it is newer than the one held), `cmd/estop`, `pose/<id>` (when the pose comes from Zenoh), and the
 //!   learner's liveliness (for the courier's resends). Bad payloads are counted in
 //!   `bad_inputs` and logged.
 //! - **Local e-stop**: SIGUSR1 engages, SIGUSR2 releases; the e-stop file is polled every
@@ -14,12 +15,12 @@
 //! file away ends the file's e-stop, not the latch.
 
 use crate::config::{BridgeConfig, PoseSourceKind};
-use crate::latch::{unix_ms, EStopLatch, LatchRecord};
+use crate::latch::{EStopLatch, LatchRecord};
 use crate::mdp::Pose2;
 use anyhow::Context;
 use keyexprs::runtime::{fetch_latest_policy, LearnerPresence};
 use keyexprs::{
-    from_json, EStop, FleetKeys, Policy, PolicyGate, PoseMsg, SafetyState, SCHEMA_VERSION,
+    from_json, unix_ms, EStop, FleetKeys, Policy, PolicyGate, PoseMsg, SafetyState, SCHEMA_VERSION,
 };
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -62,12 +63,26 @@ impl Doorbell {
     }
 }
 
+/// How far in the future (by this robot's clock) a policy's issue stamp may be: more, and
+/// the clocks disagree too much for the permit to mean anything, so the policy is refused.
+pub const MAX_CLOCK_AHEAD: Duration = Duration::from_secs(2);
+
 /// A policy and when it arrived.
 #[derive(Debug, Clone)]
 pub struct HeldPolicy {
     pub policy: Arc<Policy>,
     /// When the bridge received it.
     pub received: Instant,
+}
+
+impl HeldPolicy {
+    /// Its age as the dead-man permit counts it: since the learner issued it (its stamp, on
+    /// this robot's clock), and never less than since it arrived (so a clock stepped back
+    /// cannot make it young again).
+    pub fn age(&self, now: Instant) -> Duration {
+        let since_issued = unix_ms().saturating_sub(self.policy.issued_at_unix_ms);
+        Duration::from_millis(since_issued).max(now.saturating_duration_since(self.received))
+    }
 }
 
 /// What the Zenoh callbacks, the signal handlers and the courier tell the loop.
@@ -115,10 +130,23 @@ impl Inputs {
         }
     }
 
-    /// Takes `p` if it is newer than the held policy.
+    /// Takes `p` if it is newer than the held policy: a later version, or the same one
+    /// issued later (a re-issue renews the permit). A policy stamped more than
+    /// [`MAX_CLOCK_AHEAD`] in the future is refused and counted.
     pub fn offer_policy(&self, p: Policy) {
+        let ahead_ms = p.issued_at_unix_ms.saturating_sub(unix_ms());
+        if ahead_ms > MAX_CLOCK_AHEAD.as_millis() as u64 {
+            return self.bad_input(&format!(
+                "policy v{} issued {:.1} s in the future by this clock: synchronise the \
+                 learner's and the robot's clocks",
+                p.version,
+                ahead_ms as f64 / 1000.0
+            ));
+        }
         let mut held = self.policy.lock().unwrap_or_else(|e| e.into_inner());
-        let newer = held.as_ref().is_none_or(|h| p.version >= h.policy.version);
+        let newer = held.as_ref().is_none_or(|h| {
+            (p.version, p.issued_at_unix_ms) > (h.policy.version, h.policy.issued_at_unix_ms)
+        });
         if newer {
             *held = Some(HeldPolicy {
                 policy: Arc::new(p),
@@ -308,11 +336,42 @@ pub(crate) async fn listen(
     if let Err(e) = fetch_latest_policy(session, keys, Duration::from_secs(1), offer).await {
         tracing::warn!("policy/latest query failed: {e}");
     }
+    spawn_policy_requery(session, keys, gate, inputs, cfg.policy_max_age_s);
     spawn_local_estops(cfg, inputs)?;
     Ok(Listeners {
         subscribers,
         learners,
     })
+}
+
+/// Asks `policy/latest` again, once a second, while no policy is held or the held one is
+/// past half its permit (`policy_max_age_s`): a bridge that started before the learner, or
+/// missed its publications, fetches the policy instead of waiting for the next one.
+fn spawn_policy_requery(
+    session: &Session,
+    keys: &FleetKeys,
+    gate: PolicyGate,
+    inputs: &Arc<Inputs>,
+    policy_max_age_s: f64,
+) {
+    let (session, keys, inputs) = (session.clone(), keys.clone(), inputs.clone());
+    let renew_after = Duration::from_secs_f64(policy_max_age_s / 2.0);
+    tokio::spawn(async move {
+        while !inputs.stop.load(Ordering::Acquire) {
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            let due = inputs
+                .held_policy()
+                .is_none_or(|h| h.age(Instant::now()) > renew_after);
+            if due {
+                let offer = |bytes: &[u8]| inputs.offer_policy_payload(&gate, bytes);
+                if let Err(e) =
+                    fetch_latest_policy(&session, &keys, Duration::from_secs(1), offer).await
+                {
+                    tracing::debug!("policy/latest query failed: {e}");
+                }
+            }
+        }
+    });
 }
 
 /// SIGUSR1/SIGUSR2 and the e-stop file.
@@ -353,4 +412,46 @@ fn spawn_local_estops(cfg: &BridgeConfig, inputs: &Arc<Inputs>) -> anyhow::Resul
             })?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use keyexprs::Policy;
+
+    fn policy(version: u64, issued_at_unix_ms: u64) -> Policy {
+        Policy {
+            issued_at_unix_ms,
+            ..Policy::constant("f", 1, version, 4, 0)
+        }
+    }
+
+    #[test]
+    fn a_reissue_renews_the_permit_and_an_older_copy_does_not() {
+        let inputs = Inputs::default();
+        let now = unix_ms();
+        inputs.offer_policy(policy(3, now - 4_000));
+        let held = |i: &Inputs| i.held_policy().unwrap();
+        assert!(held(&inputs).age(Instant::now()) >= Duration::from_millis(4_000));
+        // The same version, issued later: taken, and young again.
+        inputs.offer_policy(policy(3, now));
+        assert!(held(&inputs).age(Instant::now()) < Duration::from_millis(1_000));
+        // An older copy of it, or an older version, arriving late: not taken.
+        inputs.offer_policy(policy(3, now - 4_000));
+        inputs.offer_policy(policy(2, now + 1_000));
+        assert_eq!(held(&inputs).policy.issued_at_unix_ms, now);
+        assert_eq!(inputs.bad_inputs.load(Ordering::Acquire), 0);
+    }
+
+    #[test]
+    fn a_policy_stamped_in_the_future_is_refused_and_counted() {
+        let inputs = Inputs::default();
+        let ahead = MAX_CLOCK_AHEAD.as_millis() as u64 + 5_000;
+        inputs.offer_policy(policy(1, unix_ms() + ahead));
+        assert!(inputs.held_policy().is_none());
+        assert_eq!(inputs.bad_inputs.load(Ordering::Acquire), 1);
+        // Within the tolerated skew it is taken, and counts as issued now.
+        inputs.offer_policy(policy(1, unix_ms() + 1_000));
+        assert!(inputs.held_policy().unwrap().age(Instant::now()) < Duration::from_millis(100));
+    }
 }

@@ -6,11 +6,11 @@
 //! the robot stays vented.
 
 use atomic_write_file::AtomicWriteFile;
+use keyexprs::unix_ms;
 use serde::{Deserialize, Serialize};
 use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::time::{SystemTime, UNIX_EPOCH};
 
 /// What the latch file records of the e-stop that set it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -35,13 +35,6 @@ impl LatchRecord {
             reason: reason.to_owned(),
         }
     }
-}
-
-/// Milliseconds since the Unix epoch (0 on a clock before it).
-pub fn unix_ms() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
 }
 
 /// The latch file of one bridge.

@@ -11,7 +11,7 @@ use std::time::Duration;
 /// The limits from the bridge config.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafetyLimits {
-    /// Oldest acceptable policy (since received).
+    /// Oldest acceptable policy, since the learner issued it (the dead-man permit).
     pub policy_max_age: Duration,
     /// Oldest acceptable pose.
     pub pose_timeout: Duration,
@@ -30,7 +30,7 @@ pub struct SafetyInputs {
     pub hardware_fault: bool,
     /// Age of the last pose (`None`: never had one).
     pub pose_age: Option<Duration>,
-    /// Age of the held policy (`None`: never had one).
+    /// Age of the held policy since the learner issued it (`None`: never had one).
     pub policy_age: Option<Duration>,
     /// The journal cannot take another record.
     pub journal_full: bool,

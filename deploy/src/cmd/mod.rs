@@ -23,7 +23,7 @@ pub use estop::{EStopArgs, EStopCommand, EStopSummary};
 pub use record::{RecordArgs, RecordSummary};
 pub use render::{learned_cells, RenderArgs, Rendered};
 pub use replay::{ReplayArgs, ReplaySummary};
-pub use router::open_router;
+pub use router::{open_router, RouterArgs};
 pub use status::StatusArgs;
 pub use summary::JsonOut;
 pub use top::{NodeRow, TopArgs};
@@ -32,7 +32,7 @@ pub use watch::WatchArgs;
 
 use ::learner::LearnerArgs;
 use clap::{Parser, Subcommand};
-use keyexprs::runtime::{print_summary, ZenohArgs};
+use keyexprs::runtime::print_summary;
 use sim::worker::WorkerArgs;
 
 /// Run and inspect a snake-rl fleet over Zenoh.
@@ -72,10 +72,7 @@ pub enum Command {
         action: EStopCommand,
     },
     /// Run a Zenoh router (default endpoint tcp/127.0.0.1:7447).
-    Router {
-        #[command(flatten)]
-        zenoh: ZenohArgs,
-    },
+    Router(RouterArgs),
     /// Run the learner in the foreground (the same as the `learner` binary).
     Learner(LearnerArgs),
     /// Run a sim worker in the foreground (the same as the `sim-worker` binary).
@@ -103,7 +100,7 @@ impl Command {
             Command::Status(args) => status::run(&args).await,
             Command::Acl(args) => acl::run(&args),
             Command::Estop { action } => estop::run(&action).await,
-            Command::Router { zenoh } => router::run(&zenoh).await,
+            Command::Router(args) => router::run(&args).await,
             Command::Learner(args) => learner::run(args).await,
             Command::SimWorker(args) => sim_worker::run(args).await,
             Command::RobotBridge(args) => robot_bridge::run(args).await,

@@ -53,6 +53,10 @@ pub struct UpArgs {
     /// Learner checkpoint file (resumed from if present).
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
+    /// Let `--listen` reach beyond loopback without an access-control list (what
+    /// `snakectl router --insecure` allows; for a closed lab network only).
+    #[arg(long)]
+    pub insecure: bool,
     /// Where the nodes' stdout/stderr go [default: a new directory under the temp dir].
     #[arg(long, value_name = "DIR")]
     pub log_dir: Option<PathBuf>,
@@ -120,7 +124,7 @@ pub(super) async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
     std::fs::create_dir_all(&log_dir)?;
     let mut router_args = args.zenoh.clone();
     router_args.listen = vec![endpoint.clone()];
-    let router = open_router(&router_args).await?;
+    let router = open_router(&router_args, args.insecure).await?;
     println!("cluster endpoint: {endpoint}");
     println!("logs: {}", log_dir.display());
 

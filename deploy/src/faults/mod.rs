@@ -142,11 +142,14 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
     let keys = FleetKeys::new(FLEET)?;
     let target = target()?;
     let tap = format!("tcp/127.0.0.1:{}", free_port()?);
-    let router = open_router(&ZenohArgs {
-        fleet: FLEET.into(),
-        listen: vec![tap.clone()],
-        ..ZenohArgs::default()
-    })
+    let router = open_router(
+        &ZenohArgs {
+            fleet: FLEET.into(),
+            listen: vec![tap.clone()],
+            ..ZenohArgs::default()
+        },
+        false,
+    )
     .await?;
     let edge_port = free_port()?;
     let proxy = Proxy::start(([127, 0, 0, 1], edge_port).into()).await?;

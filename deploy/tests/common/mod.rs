@@ -4,6 +4,7 @@
 #![allow(dead_code)] // each test binary uses part of the harness
 
 pub mod acl;
+pub mod robot;
 
 use keyexprs::runtime::{free_port, newest_policy, ChildProc, ZenohArgs};
 use keyexprs::{FleetKeys, Policy, Role};

@@ -20,12 +20,24 @@ impl ChildProc {
     /// Spawns `exe args...` with stdout to `<log_dir>/<name>.out` and stderr to
     /// `<log_dir>/<name>.log`.
     pub fn spawn(name: &str, exe: &Path, args: &[String], log_dir: &Path) -> anyhow::Result<Self> {
+        Self::spawn_with_env(name, exe, args, &[], log_dir)
+    }
+
+    /// [`ChildProc::spawn`] with `env` added to the child's environment.
+    pub fn spawn_with_env(
+        name: &str,
+        exe: &Path,
+        args: &[String],
+        env: &[(&str, &str)],
+        log_dir: &Path,
+    ) -> anyhow::Result<Self> {
         use std::os::unix::process::CommandExt;
         let stdout = log_dir.join(format!("{name}.out"));
         let out = File::create(&stdout)?;
         let err = File::create(log_dir.join(format!("{name}.log")))?;
         let child = Command::new(exe)
             .args(args)
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(out)
             .stderr(err)

@@ -9,6 +9,16 @@ use clap::{Args, ValueEnum};
 use std::path::PathBuf;
 use zenoh::{Config, Session};
 
+/// The largest message a session reassembles (`transport/link/rx/max_message_size`, Zenoh's
+/// default being 1 GiB): 4 MiB, far above any snake-rl message (a batch of 10,000
+/// transitions is about 250 KiB), so that a hostile sender cannot make a node buffer a
+/// gigabyte. Set in every session [`ZenohArgs`] opens unless its config file sets another
+/// value, and in every shipped config.
+pub const MAX_MESSAGE_BYTES: usize = 4 << 20;
+
+/// Zenoh's own default of `transport/link/rx/max_message_size`.
+const ZENOH_DEFAULT_MAX_MESSAGE: &str = "1073741824";
+
 /// How a node joins the Zenoh network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Mode {
@@ -114,6 +124,12 @@ impl ZenohArgs {
                 c
             }
         };
+        if c.get_json("transport/link/rx/max_message_size")? == ZENOH_DEFAULT_MAX_MESSAGE {
+            c.insert_json5(
+                "transport/link/rx/max_message_size",
+                &MAX_MESSAGE_BYTES.to_string(),
+            )?;
+        }
         if let Some(m) = self.mode {
             c.insert_json5("mode", &format!("{:?}", m.as_str()))?;
         }
@@ -161,6 +177,10 @@ mod tests {
             "[\"tcp/127.0.0.1:7002\"]"
         );
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(
+            c.get_json("transport/link/rx/max_message_size").unwrap(),
+            MAX_MESSAGE_BYTES.to_string()
+        );
         assert_eq!(
             args.to_cli(),
             [

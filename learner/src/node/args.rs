@@ -58,6 +58,12 @@ pub struct LearnerArgs {
     /// ...or after this long (ms), whichever comes first (only when something changed).
     #[arg(long, default_value_t = 250)]
     pub publish_interval_ms: u64,
+    /// Re-issue the latest policy, unchanged but freshly stamped, after this long (ms)
+    /// without a new one: the robot's permit to keep acting while no new transitions arrive.
+    /// A robot bridge stops when its policy was issued more than its `policy_max_age_s` ago,
+    /// so keep this well below that (30 s by default).
+    #[arg(long, default_value_t = 1000)]
+    pub permit_interval_ms: u64,
     /// Checkpoint file: resumed from at start, written atomically on the ack cadence and at
     /// shutdown.
     #[arg(long, value_name = "FILE")]

@@ -1,8 +1,9 @@
-//! The ingest side: the subscriber whose callback only moves payloads into a channel, and
-//! the ingest thread that drains it into the [`Ingestor`] and runs the cadences (new
+//! The ingest side: the subscriber whose callback only moves payloads into the bounded
+//! [`IngestQueue`], and the ingest thread that drains it into the [`Ingestor`] and runs the cadences (new
 //! policy, checkpoint + ack, stats).
 
 use super::args::LearnerArgs;
+use super::queue::{IngestQueue, INGEST_QUEUE_BYTES};
 use super::run::LearnerSummary;
 use super::shared::Shared;
 use crate::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
@@ -14,7 +15,7 @@ use agents::model::SimToReal;
 use anyhow::Context;
 use keyexprs::{encode, Ack, FleetKeys, LearnerStats, Role, WireMessage};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::Sender;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Subscriber;
@@ -22,26 +23,28 @@ use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
 /// Subscribes to every worker's transitions; the callback only queues each sample (its key
-/// names the sender, its payload is the batch), so it never blocks Zenoh's receive thread.
+/// names the sender, its payload is the batch) on the bounded [`IngestQueue`], waiting only
+/// while that is full.
 pub(super) async fn subscribe(
     session: &Session,
     keys: &FleetKeys,
-) -> anyhow::Result<(Subscriber<()>, Receiver<Sample>)> {
-    let (batch_tx, batch_rx) = mpsc::channel::<Sample>();
-    let subscriber = session
-        .declare_subscriber(keys.all_transitions())
-        .callback(move |s| {
-            let _ = batch_tx.send(s);
-        })
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    Ok((subscriber, batch_rx))
+) -> anyhow::Result<(Subscriber<()>, Arc<IngestQueue>)> {
+    let queue = Arc::new(IngestQueue::new(INGEST_QUEUE_BYTES));
+    let subscriber = {
+        let queue = queue.clone();
+        session
+            .declare_subscriber(keys.all_transitions())
+            .callback(move |s| queue.push(s))
+            .await
+            .map_err(anyhow::Error::from_boxed)?
+    };
+    Ok((subscriber, queue))
 }
 
 /// The ingest thread's state.
 pub(super) struct IngestLoop {
     pub(super) ingestor: Ingestor,
-    pub(super) rx: Receiver<Sample>,
+    pub(super) queue: Arc<IngestQueue>,
     /// Requests to the policy maker; `None` once it is told to stop.
     pub(super) maker_tx: Option<Sender<PolicyRequest>>,
     pub(super) session: Session,
@@ -54,11 +57,14 @@ pub(super) struct IngestLoop {
     pub(super) saved: (u64, u64),
     /// The learning-curve writer (`--curve`).
     pub(super) curve: Option<Curve>,
+    /// When the checkpoint was last known current (written, or found unchanged).
+    pub(super) checkpointed_at: Option<Instant>,
+    /// Checkpoint writes that failed.
+    pub(super) checkpoint_failures: u64,
 }
 
 impl IngestLoop {
-    /// Ingests and runs the cadences until `stop` (then drains the channel) or until the
-    /// channel closes.
+    /// Ingests and runs the cadences until `stop`; then drains the queue and closes it.
     pub(super) fn run(mut self, stop: &AtomicBool) -> IngestLoop {
         let publish_every = self.args.publish_every.max(1);
         let publish_interval = Duration::from_millis(self.args.publish_interval_ms);
@@ -73,15 +79,14 @@ impl IngestLoop {
         let (mut last_ack, mut last_stats) = (Instant::now(), Instant::now());
         let mut stats_at = self.total();
         loop {
-            match self.rx.recv_timeout(Duration::from_millis(5)) {
-                Ok(sample) => self.ingest(&sample),
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
+            if let Some(sample) = self.queue.pop(Duration::from_millis(5)) {
+                self.ingest(&sample);
             }
             if stop.load(Ordering::Acquire) {
-                while let Ok(sample) = self.rx.try_recv() {
+                while let Some(sample) = self.queue.pop(Duration::ZERO) {
                     self.ingest(&sample);
                 }
+                self.queue.close();
                 break;
             }
             let version = self.shared.version.load(Ordering::Acquire);
@@ -161,7 +166,7 @@ impl IngestLoop {
         if let Some(path) = &self.args.checkpoint {
             let mark = (self.ingestor.state().batches, version);
             if mark != self.saved {
-                Checkpoint {
+                let written = Checkpoint {
                     format: CHECKPOINT_FORMAT,
                     fleet: self.args.zenoh.fleet.clone(),
                     env_hash: self.env_hash,
@@ -170,9 +175,14 @@ impl IngestLoop {
                     agent,
                 }
                 .save(path)
-                .with_context(|| format!("writing {}", path.display()))?;
+                .with_context(|| format!("writing {}", path.display()));
+                if written.is_err() {
+                    self.checkpoint_failures += 1;
+                }
+                written?;
                 self.saved = mark;
             }
+            self.checkpointed_at = Some(Instant::now());
         }
         for ack in self.ingestor.take_acks() {
             self.send_ack(&ack);
@@ -200,6 +210,11 @@ impl IngestLoop {
 
     fn stats(&self, rate: f64) -> LearnerStats {
         let s = self.ingestor.state();
+        let last_plan = *self
+            .shared
+            .last_plan
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
         LearnerStats {
             id: self.args.id.clone(),
             agent: self.args.agent.name().to_owned(),
@@ -214,6 +229,11 @@ impl IngestLoop {
             duplicates: s.duplicates,
             rejected: s.rejected,
             lag: self.ingestor.lag(),
+            checkpoint_age_s: self.checkpointed_at.map(|t| t.elapsed().as_secs_f64()),
+            checkpoint_failures: self.checkpoint_failures,
+            planner_alive: self.shared.planner_alive.load(Ordering::Acquire),
+            last_plan_age_s: last_plan.map(|(at, _)| at.elapsed().as_secs_f64()),
+            last_plan_s: last_plan.map(|(_, took)| took.as_secs_f64()),
         }
     }
 

@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// What the learner prints on stdout when it stops.
 #[derive(Debug, Clone, Serialize)]
@@ -47,7 +47,10 @@ pub struct LearnerSummary {
 }
 
 /// Runs the learner until SIGINT/SIGTERM or `--duration`.
+/// A panic on any of its threads ends the process with
+/// [`EXIT_PANIC`](keyexprs::runtime::EXIT_PANIC): a learner is never a zombie.
 pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
+    keyexprs::runtime::exit_on_panic();
     let started = Instant::now();
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     keyexprs::check_segment("node id", &args.id)?;
@@ -118,7 +121,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
     let shared = Arc::new(Shared::new(last_version));
     let (publisher, answering) = serving::declare(&session, &keys, &shared).await?;
-    let (subscriber, batch_rx) = ingest_loop::subscribe(&session, &keys).await?;
+    let (subscriber, queue) = ingest_loop::subscribe(&session, &keys).await?;
 
     // Declared last: a visible token means the subscriber and the queryable are up.
     let _token = session
@@ -129,8 +132,14 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let (maker_tx, maker_rx) = mpsc::channel::<PolicyRequest>();
     let maker = PolicyMaker::new(agent, last_version, args.zenoh.fleet.clone(), env_hash);
     let keep_agent = args.checkpoint.is_some();
-    let making =
-        serving::spawn_policy_maker(maker, maker_rx, publisher, shared.clone(), keep_agent)?;
+    let making = serving::spawn_policy_maker(
+        maker,
+        maker_rx,
+        publisher,
+        shared.clone(),
+        keep_agent,
+        Duration::from_millis(args.permit_interval_ms.max(1)),
+    )?;
     let curve = match &args.curve {
         Some(dir) => Some(Curve::start(&session, &keys, dir).await?),
         None => None,
@@ -138,7 +147,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let stop = Arc::new(AtomicBool::new(false));
     let ingest = IngestLoop {
         ingestor,
-        rx: batch_rx,
+        queue,
         maker_tx: Some(maker_tx),
         session: session.clone(),
         keys: keys.clone(),
@@ -148,6 +157,8 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         env_hash,
         saved: (u64::MAX, u64::MAX),
         curve,
+        checkpointed_at: None,
+        checkpoint_failures: 0,
     };
     let ingesting = {
         let stop = stop.clone();

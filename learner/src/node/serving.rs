@@ -1,13 +1,15 @@
-//! Serving policies: the policy-maker thread (next policy, store as latest, publish) and
-//! the `policy/latest` queryable.
+//! Serving policies: the policy-maker thread (next policy, store as latest, publish; the
+//! latest re-issued on the permit cadence) and the `policy/latest` queryable.
 
 use super::shared::{LatestPolicy, Shared};
+use crate::fault_switch::FaultSwitch;
 use crate::policy_maker::{PolicyMaker, PolicyRequest};
 use keyexprs::{encode, to_json, FleetKeys, Policy, WireMessage, POLICY_JSON_ENCODING};
 use std::sync::atomic::Ordering;
-use std::sync::mpsc::Receiver;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
@@ -71,58 +73,120 @@ async fn answer_latest(
 
 /// Starts the policy-maker thread; it hands the maker back when the request channel closes.
 /// With `keep_agent` it also leaves the agent behind each policy in [`Shared`] (for the
-/// checkpoint).
+/// checkpoint). With no request for `permit_interval`, it re-issues the latest policy.
 pub(super) fn spawn_policy_maker(
     maker: PolicyMaker,
     rx: Receiver<PolicyRequest>,
     publisher: Publisher<'static>,
     shared: Arc<Shared>,
     keep_agent: bool,
+    permit_interval: Duration,
 ) -> std::io::Result<JoinHandle<PolicyMaker>> {
     std::thread::Builder::new()
         .name("policy-maker".into())
-        .spawn(move || make_policies(maker, rx, publisher, &shared, keep_agent))
+        .spawn(move || {
+            let serving = Serving {
+                publisher,
+                shared: &shared,
+            };
+            make_policies(maker, rx, &serving, keep_agent, permit_interval)
+        })
+}
+
+/// Where the policy-maker thread puts each policy.
+struct Serving<'a> {
+    publisher: Publisher<'static>,
+    shared: &'a Shared,
+}
+
+impl Serving<'_> {
+    /// Stores `p` as the latest policy (for `policy/latest`) and publishes it.
+    fn serve(&self, p: &Policy) -> anyhow::Result<()> {
+        let latest = LatestPolicy {
+            postcard: encode(p)?.into(),
+            json: to_json(p)?.into(),
+        };
+        *self
+            .shared
+            .latest
+            .write()
+            .unwrap_or_else(|e| e.into_inner()) = Some(latest.clone());
+        self.publisher
+            .put(latest.postcard)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("publishing policy v{} failed: {e}", p.version))
+    }
 }
 
 /// The policy-maker thread: next policy, store as latest, publish; until the request
-/// channel closes.
+/// channel closes. Between requests, every `permit_interval` it re-issues the latest policy
+/// unchanged with a fresh `issued_at_unix_ms`: an idle learner keeps granting the robot its
+/// permit to act, and a learner that stops issuing takes the permit away.
 fn make_policies(
     mut maker: PolicyMaker,
     rx: Receiver<PolicyRequest>,
-    publisher: Publisher<'static>,
-    shared: &Shared,
+    serving: &Serving,
     keep_agent: bool,
+    permit_interval: Duration,
 ) -> PolicyMaker {
-    while let Ok(req) = rx.recv() {
-        match maker.next_policy(req).and_then(|p| {
-            Ok((
-                p.version,
-                p.known_fraction(),
-                p.n_types,
-                LatestPolicy {
-                    postcard: encode(&p)?.into(),
-                    json: to_json(&p)?.into(),
-                },
-            ))
-        }) {
-            Ok((version, known, n_types, latest)) => {
-                *shared.latest.write().unwrap_or_else(|e| e.into_inner()) = Some(latest.clone());
+    let shared = serving.shared;
+    let _alive = PlannerAlive::new(shared);
+    let mut latest: Option<Policy> = None;
+    loop {
+        let req = match rx.recv_timeout(permit_interval) {
+            Ok(req) => req,
+            Err(RecvTimeoutError::Timeout) => {
+                if let Some(p) = &mut latest {
+                    p.issued_at_unix_ms = keyexprs::unix_ms();
+                    if let Err(e) = serving.serve(p) {
+                        tracing::warn!("re-issuing the policy: {e:#}");
+                    }
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        if FaultSwitch::PlannerPanic.armed() {
+            panic!("fault switch planner_panic");
+        }
+        let started = Instant::now();
+        match maker.next_policy(req) {
+            Ok(p) => {
+                *shared.last_plan.lock().unwrap_or_else(|e| e.into_inner()) =
+                    Some((Instant::now(), started.elapsed()));
                 if keep_agent {
                     *shared.agent.lock().unwrap_or_else(|e| e.into_inner()) =
                         Some(maker.agent().clone());
                 }
                 shared
                     .known_fraction_bits
-                    .store(known.to_bits(), Ordering::Release);
-                shared.n_types.store(n_types as u64, Ordering::Release);
-                shared.version.store(version, Ordering::Release);
-                if let Err(e) = publisher.put(latest.postcard).wait() {
-                    tracing::warn!("publishing policy v{version} failed: {e}");
+                    .store(p.known_fraction().to_bits(), Ordering::Release);
+                shared.n_types.store(p.n_types as u64, Ordering::Release);
+                if let Err(e) = serving.serve(&p) {
+                    tracing::warn!("{e:#}");
                 }
+                shared.version.store(p.version, Ordering::Release);
+                latest = Some(p);
             }
             Err(e) => tracing::error!("making the next policy failed: {e:#}"),
         }
         shared.maker_idle.store(true, Ordering::Release);
     }
     maker
+}
+
+/// Marks the policy-maker thread alive in [`Shared`] while it lives (a panic included).
+struct PlannerAlive<'a>(&'a Shared);
+
+impl<'a> PlannerAlive<'a> {
+    fn new(shared: &'a Shared) -> Self {
+        shared.planner_alive.store(true, Ordering::Release);
+        PlannerAlive(shared)
+    }
+}
+
+impl Drop for PlannerAlive<'_> {
+    fn drop(&mut self) {
+        self.0.planner_alive.store(false, Ordering::Release);
+    }
 }

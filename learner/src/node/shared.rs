@@ -1,9 +1,10 @@
 //! What the learner's threads share: the latest policy (for `policy/latest`), the figures
-//! the ingest thread reports, and whether the policy maker is idle.
+//! the ingest thread reports, and whether the policy maker is alive and idle.
 
 use agents::learners::AnyLearner;
 use std::sync::atomic::{AtomicBool, AtomicU64};
 use std::sync::{Mutex, RwLock};
+use std::time::{Duration, Instant};
 use zenoh::bytes::ZBytes;
 
 /// The latest policy, encoded both ways for `policy/latest`.
@@ -20,6 +21,10 @@ pub(super) struct Shared {
     pub(super) known_fraction_bits: AtomicU64,
     pub(super) n_types: AtomicU64,
     pub(super) maker_idle: AtomicBool,
+    /// Whether the policy-maker (planner) thread runs.
+    pub(super) planner_alive: AtomicBool,
+    /// When the last policy was made, and how long its update and plan took.
+    pub(super) last_plan: Mutex<Option<(Instant, Duration)>>,
     /// The agent behind the latest policy, kept only when checkpointing.
     pub(super) agent: Mutex<Option<AnyLearner>>,
 }
@@ -33,6 +38,8 @@ impl Shared {
             known_fraction_bits: AtomicU64::new(0),
             n_types: AtomicU64::new(0),
             maker_idle: AtomicBool::new(true),
+            planner_alive: AtomicBool::new(false),
+            last_plan: Mutex::new(None),
             agent: Mutex::new(None),
         }
     }

@@ -15,10 +15,13 @@ pub fn dir(name: &str) -> PathBuf {
     d
 }
 
-/// The default bridge config (virtual robot) journaling under [`dir`].
+/// The default bridge config (virtual robot) journaling under [`dir`], with a permit of
+/// ten minutes: these tests offer their policy once, where a learner re-issues it each
+/// second (`safety_stops` shortens it to test the stale-policy stop).
 pub fn config(name: &str) -> BridgeConfig {
     let mut c = BridgeConfig::default();
     c.journal.dir = dir(name).join("journal");
+    c.policy_max_age_s = 600.0;
     c
 }
 
