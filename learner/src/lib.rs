@@ -11,7 +11,6 @@
 
 pub mod checkpoint;
 pub mod curve;
-pub mod fault_switch;
 mod ingest;
 mod node;
 mod policy_maker;

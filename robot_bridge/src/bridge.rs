@@ -1,11 +1,12 @@
-//! The bridge process: opens the session, the journal and the hardware, starts the control
-//! thread ([`crate::control`]), the input listeners ([`crate::inputs`]) and the courier
-//! thread ([`crate::courier`]), and shuts them down in order.
+//! The bridge process: claims the valves and vents them first ([`Backend::claim`]), then
+//! opens the journal, the latch and the session, starts the input listeners
+//! ([`crate::inputs`]), the control thread ([`crate::control`]) and the courier thread
+//! ([`crate::courier`]), and shuts them down in order.
 
-use crate::config::{BridgeConfig, HardwareConfig, PoseSourceKind, RpiConfig, VirtualConfig};
+use crate::config::{BridgeConfig, HardwareConfig, PoseSourceKind};
 use crate::control::{ControlParams, ControlStatus, Controller, Finished};
 use crate::courier::Courier;
-use crate::hardware::Hardware;
+use crate::hardware::Backend;
 #[cfg(feature = "virtual")]
 use crate::hardware::ValveProbe;
 use crate::inputs::{listen, Inputs};
@@ -37,6 +38,16 @@ pub struct BridgeSummary {
     pub stats: BridgeStats,
 }
 
+/// What [`Bridge::start_threads`] started.
+struct Running {
+    status: Arc<Mutex<ControlStatus>>,
+    control: JoinHandle<()>,
+    courier: JoinHandle<anyhow::Result<BridgeSummary>>,
+    session: Session,
+    subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    token: zenoh::liveliness::LivelinessToken,
+}
+
 /// A running bridge.
 pub struct Bridge {
     inputs: Arc<Inputs>,
@@ -50,71 +61,49 @@ pub struct Bridge {
     _token: zenoh::liveliness::LivelinessToken,
 }
 
-/// The hardware backend and, for the virtual robot, its valve probe.
-struct Backend {
-    hardware: Box<dyn Hardware>,
-    #[cfg(feature = "virtual")]
-    probe: Option<Arc<ValveProbe>>,
-}
+/// The start-up steps after the valves are claimed and vented, in order: each may fail
+/// (and the fault switch `startup_fails_at_<step>` makes it fail), and whatever fails leaves
+/// the valves vented.
+pub const STARTUP_STEPS: [&str; 8] = [
+    "config", "mdp", "journal", "latch", "session", "listen", "control", "courier",
+];
 
-fn make_hardware(cfg: &BridgeConfig) -> anyhow::Result<Backend> {
-    match &cfg.hardware {
-        HardwareConfig::Virtual(v) => virtual_robot(v, cfg),
-        HardwareConfig::Rpi(r) => rpi_robot(r, cfg),
+/// Fails when the fault switch `startup_fails_at_<step>` is armed (tests only).
+fn startup_step(step: &str) -> anyhow::Result<()> {
+    if keyexprs::runtime::fault_armed(&format!("startup_fails_at_{step}")) {
+        anyhow::bail!("start-up step {step:?} failed (fault switch)");
     }
-}
-
-/// The virtual robot on the physics of the bridge's sim config (its reality gap applied).
-#[cfg(feature = "virtual")]
-fn virtual_robot(v: &VirtualConfig, cfg: &BridgeConfig) -> anyhow::Result<Backend> {
-    let sim = sim::config::SimConfig::load_or_default(cfg.sim_config.as_deref())?;
-    let robot = crate::hardware::VirtualRobot::new(&sim, &v.gap, v.seed)?;
-    let probe = robot.probe();
-    Ok(Backend {
-        hardware: Box::new(robot),
-        probe: Some(probe),
-    })
-}
-
-#[cfg(not(feature = "virtual"))]
-fn virtual_robot(_: &VirtualConfig, _: &BridgeConfig) -> anyhow::Result<Backend> {
-    anyhow::bail!(
-        "this robot-bridge was built without the `virtual` feature: rebuild with --features virtual"
-    )
-}
-
-#[cfg(feature = "rpi")]
-fn rpi_robot(r: &RpiConfig, cfg: &BridgeConfig) -> anyhow::Result<Backend> {
-    Ok(Backend {
-        hardware: Box::new(crate::hardware::RpiRobot::new(
-            r,
-            cfg.control_hz,
-            cfg.max_duty,
-        )?),
-        #[cfg(feature = "virtual")]
-        probe: None,
-    })
-}
-
-#[cfg(not(feature = "rpi"))]
-fn rpi_robot(_: &RpiConfig, _: &BridgeConfig) -> anyhow::Result<Backend> {
-    anyhow::bail!(
-        "this robot-bridge was built without the `rpi` feature: rebuild with --features rpi"
-    )
+    Ok(())
 }
 
 impl Bridge {
-    /// Opens the session, the journal and the hardware, and starts every thread.
+    /// Claims the valves and vents them ([`Backend::claim`]) before anything else, then
+    /// [`Bridge::start_on`] them.
     pub async fn start(
         cfg: BridgeConfig,
         zenoh: &ZenohArgs,
         drain: Duration,
     ) -> anyhow::Result<Bridge> {
+        let backend = Backend::claim(&cfg).context("claiming and venting the valves")?;
+        Bridge::start_on(backend, cfg, zenoh, drain).await
+    }
+
+    /// On claimed, vented valves: checks the config, loads the MDP, opens the journal and
+    /// the e-stop latch, opens the session, starts the listeners, the control thread and
+    /// the courier thread ([`STARTUP_STEPS`]). On a failure the valves stay vented, and
+    /// whatever already runs is stopped.
+    pub async fn start_on(
+        mut backend: Backend,
+        cfg: BridgeConfig,
+        zenoh: &ZenohArgs,
+        drain: Duration,
+    ) -> anyhow::Result<Bridge> {
+        startup_step("config")?;
         cfg.validate()?;
-        let keys = FleetKeys::new(&zenoh.fleet)?;
+        FleetKeys::new(&zenoh.fleet)?;
+        startup_step("mdp")?;
         let mdp = RobotMdp::load(cfg.sim_config.as_deref())?;
-        let env_hash = mdp.spec.fingerprint();
-        let sizes = *mdp.spec.ram.spec();
+        startup_step("journal")?;
         let journal = Journal::open(
             &cfg.journal.dir,
             cfg.journal.max_bytes,
@@ -129,14 +118,54 @@ impl Bridge {
             bytes = journal.bytes(),
             "journal open"
         );
-        let backend = make_hardware(&cfg)?;
+        startup_step("latch")?;
+        let inputs = Arc::new(Inputs::with_latch(EStopLatch::new(cfg.estop_latch_path())));
+        #[cfg(feature = "virtual")]
+        let probe = backend.take_probe();
+        let started =
+            Bridge::start_threads(backend, journal, cfg, zenoh, drain, &inputs, mdp).await;
+        match started {
+            Ok(parts) => Ok(Bridge {
+                inputs,
+                status: parts.status,
+                #[cfg(feature = "virtual")]
+                probe,
+                control: Some(parts.control),
+                courier: Some(parts.courier),
+                session: parts.session,
+                _subscribers: parts.subscribers,
+                _token: parts.token,
+            }),
+            Err(e) => {
+                // Ends the listeners' tasks and threads (the control thread is already
+                // joined, the valves vented).
+                inputs.stop.store(true, Ordering::Release);
+                Err(e)
+            }
+        }
+    }
+
+    /// The steps that start something: the session and its liveliness token, the
+    /// listeners, the control thread and the courier thread. If the courier cannot start,
+    /// the control thread is stopped (venting) and joined before the error returns.
+    async fn start_threads(
+        backend: Backend,
+        journal: Journal,
+        cfg: BridgeConfig,
+        zenoh: &ZenohArgs,
+        drain: Duration,
+        inputs: &Arc<Inputs>,
+        mdp: RobotMdp,
+    ) -> anyhow::Result<Running> {
+        let keys = FleetKeys::new(&zenoh.fleet)?;
+        let env_hash = mdp.spec.fingerprint();
+        let sizes = *mdp.spec.ram.spec();
         let hardware_name = backend.hardware.name();
         let speedup = match &cfg.hardware {
             HardwareConfig::Virtual(v) => v.speedup,
             HardwareConfig::Rpi(_) => 1.0,
         };
-        let inputs = Arc::new(Inputs::with_latch(EStopLatch::new(cfg.estop_latch_path())));
-
+        startup_step("session")?;
         let session = zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
         let token = session
             .liveliness()
@@ -149,7 +178,8 @@ impl Bridge {
             n_states: sizes.n_states,
             n_actions: sizes.n_actions,
         };
-        let listeners = listen(&session, &keys, &cfg, gate, &inputs).await?;
+        startup_step("listen")?;
+        let listeners = listen(&session, &keys, &cfg, gate, inputs).await?;
 
         let limits = SafetyLimits {
             policy_max_age: Duration::from_secs_f64(cfg.policy_max_age_s),
@@ -164,6 +194,8 @@ impl Bridge {
             pose_from_hardware: cfg.pose == PoseSourceKind::Hardware,
             wall_margin_m: cfg.wall_margin_m,
         };
+        let stats_key = keys.stats(Role::Robot, &cfg.id)?;
+        startup_step("control")?;
         let (fin_tx, fin_rx) = mpsc::channel::<Finished>();
         let controller = Controller::new(backend.hardware, params, inputs.clone(), fin_tx);
         let status = controller.status();
@@ -179,30 +211,40 @@ impl Bridge {
                 worker_id: cfg.id.clone(),
                 run_id: keyexprs::new_run_id(),
             },
-            keys: keys.clone(),
+            keys,
             fin_rx,
-            stats_key: keys.stats(Role::Robot, &cfg.id)?,
+            stats_key,
             session: session.clone(),
             inputs: inputs.clone(),
             status: status.clone(),
             learners: listeners.learners,
             hardware: hardware_name,
-            cfg: cfg.clone(),
+            cfg,
             drain,
         };
-        let courier = std::thread::Builder::new()
-            .name("courier".into())
-            .spawn(move || courier.run())?;
-        Ok(Bridge {
-            inputs,
+        let courier = startup_step("courier").and_then(|()| {
+            Ok(std::thread::Builder::new()
+                .name("courier".into())
+                .spawn(move || courier.run())?)
+        });
+        let courier = match courier {
+            Ok(c) => c,
+            Err(e) => {
+                inputs.stop.store(true, Ordering::Release);
+                inputs.doorbell.ring();
+                if control.join().is_err() {
+                    tracing::error!("the control thread panicked while stopping");
+                }
+                return Err(e);
+            }
+        };
+        Ok(Running {
             status,
-            #[cfg(feature = "virtual")]
-            probe: backend.probe,
-            control: Some(control),
-            courier: Some(courier),
+            control,
+            courier,
             session,
-            _subscribers: listeners.subscribers,
-            _token: token,
+            subscribers: listeners.subscribers,
+            token,
         })
     }
 

@@ -28,5 +28,5 @@ pub mod latch;
 pub mod mdp;
 pub mod safety;
 
-pub use bridge::{Bridge, BridgeSummary};
+pub use bridge::{Bridge, BridgeSummary, STARTUP_STEPS};
 pub use config::BridgeConfig;

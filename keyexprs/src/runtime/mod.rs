@@ -2,10 +2,11 @@
 //! opening a session from the common options ([`ZenohArgs`]), logging, the learner's
 //! presence, the latest-policy query, the stop signal, the stats publisher and watcher, the
 //! exactly-once [`BatchSender`] of both actors, the exit on a panic of any thread
-//! ([`exit_on_panic`]), and the child processes and free ports of the CLI, the benchmarks
+//! ([`exit_on_panic`]), the test-only fault switches ([`fault_armed`]), and the child processes and free ports of the CLI, the benchmarks
 //! and the tests ([`ChildProc`], [`free_port`]).
 
 mod children;
+mod fault_switch;
 mod latest;
 mod logging;
 mod panic;
@@ -16,6 +17,7 @@ mod stats;
 mod stop;
 
 pub use children::{free_port, last_json_line, ChildProc};
+pub use fault_switch::fault_armed;
 pub use latest::{fetch_latest_policy, newest_policy};
 pub use logging::init_logging;
 pub use panic::{exit_on_panic, EXIT_PANIC};

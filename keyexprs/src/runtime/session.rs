@@ -111,7 +111,8 @@ impl ZenohArgs {
     /// The Zenoh config these options describe.
     pub fn config(&self) -> zenoh::Result<Config> {
         let mut c = match &self.zenoh_config {
-            Some(path) => Config::from_file(path)?,
+            Some(path) => Config::from_file(path)
+                .map_err(|e| format!("zenoh config {}: {e}", path.display()))?,
             None => {
                 let mut c = Config::default();
                 c.insert_json5("scouting/multicast/enabled", "false")?;

@@ -2,7 +2,6 @@
 //! latest re-issued on the permit cadence) and the `policy/latest` queryable.
 
 use super::shared::{LatestPolicy, Shared};
-use crate::fault_switch::FaultSwitch;
 use crate::policy_maker::{PolicyMaker, PolicyRequest};
 use keyexprs::{encode, to_json, FleetKeys, Policy, WireMessage, POLICY_JSON_ENCODING};
 use std::sync::atomic::Ordering;
@@ -146,7 +145,7 @@ fn make_policies(
             }
             Err(RecvTimeoutError::Disconnected) => break,
         };
-        if FaultSwitch::PlannerPanic.armed() {
+        if keyexprs::runtime::fault_armed("planner_panic") {
             panic!("fault switch planner_panic");
         }
         let started = Instant::now();

@@ -8,12 +8,14 @@
 //! `mu < 0`. Venting every chamber is `mu = 0` on every link: both valves closed, both
 //! chambers open to the exhaust.
 
+mod backend;
 mod reality_gap;
 #[cfg(feature = "rpi")]
 mod rpi;
 #[cfg(feature = "virtual")]
 mod virtual_robot;
 
+pub use backend::Backend;
 pub use reality_gap::RealityGap;
 #[cfg(feature = "rpi")]
 pub use rpi::RpiRobot;

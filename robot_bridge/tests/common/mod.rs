@@ -1,6 +1,8 @@
 //! Shared by the in-process bridge tests: scratch directories, a bridge config, a policy, and
 //! a bridge with a peer session connected to it.
 
+#![allow(dead_code)] // each test binary uses part of the harness
+
 use keyexprs::runtime::{free_port, Mode, ZenohArgs};
 use keyexprs::Policy;
 use robot_bridge::{Bridge, BridgeConfig};

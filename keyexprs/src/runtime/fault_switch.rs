@@ -1,0 +1,24 @@
+//! Test-only fault switches: ways to break a process on purpose, so that a test can show
+//! that what guards against the fault notices it. A switch is armed by naming it in the
+//! `SNAKE_FAULT_SWITCHES` environment variable (comma-separated). They exist only with the
+//! `fault-switches` feature, which the tests turn on (the learner's and the bridge's
+//! dev-dependencies on themselves) and a plain `cargo build` does not: without it
+//! [`fault_armed`] is always false, and `.ci/run` checks that the released `snakectl` does
+//! not hold the variable's name.
+//!
+//! The switches: `planner_panic` (the learner's policy-maker thread panics on its first
+//! request) and `startup_fails_at_<step>` (the robot bridge's start-up fails at that step,
+//! `robot_bridge::STARTUP_STEPS`).
+
+/// Whether fault switch `name` is armed in this process.
+#[cfg(feature = "fault-switches")]
+pub fn fault_armed(name: &str) -> bool {
+    std::env::var("SNAKE_FAULT_SWITCHES").is_ok_and(|v| v.split(',').any(|s| s == name))
+}
+
+/// Whether fault switch `name` is armed in this process: never, in a build without the
+/// `fault-switches` feature.
+#[cfg(not(feature = "fault-switches"))]
+pub fn fault_armed(_name: &str) -> bool {
+    false
+}
