@@ -128,8 +128,18 @@ pub struct JournalStats {
     pub unacked_transitions: u64,
     /// Batches recovered from disk at start.
     pub recovered_batches: u64,
-    /// Bytes of torn or corrupt tails cut off at start.
+    /// Bytes of torn tails (a write the crash interrupted) cut off at start.
     pub torn_bytes: u64,
+    /// Records skipped at start for a bad CRC or a payload that does not decode, and any
+    /// unreadable rest of a segment: what was lost (a copy is kept in `quarantine/`).
+    #[serde(default)]
+    pub corrupt_records: u64,
+    /// Bytes of those records.
+    #[serde(default)]
+    pub corrupt_bytes: u64,
+    /// Segments of an unknown format or with a bad header, moved to `quarantine/` unread.
+    #[serde(default)]
+    pub quarantined_segments: u64,
     /// Recovered batches of an earlier wire schema, upgraded to the current one at start.
     pub upgraded_batches: u64,
     /// Times the bound stopped the robot from taking a new sample.

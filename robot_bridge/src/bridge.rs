@@ -13,13 +13,15 @@ use crate::inputs::{listen, Inputs};
 use crate::journal::Journal;
 use crate::latch::EStopLatch;
 use crate::mdp::RobotMdp;
+use crate::realtime::make_current_thread_realtime;
 use crate::safety::SafetyLimits;
+use crate::supervision::ThreadWatch;
+use crate::systemd;
 use anyhow::Context;
-use keyexprs::runtime::ZenohArgs;
+use keyexprs::runtime::{wait_for_stop, ZenohArgs};
 use keyexprs::BridgeStats;
 use keyexprs::{BatchStamp, FleetKeys, PolicyGate, Role, Source};
 use serde::Serialize;
-use std::sync::atomic::Ordering;
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -52,6 +54,7 @@ struct Running {
 pub struct Bridge {
     inputs: Arc<Inputs>,
     status: Arc<Mutex<ControlStatus>>,
+    watch: Arc<ThreadWatch>,
     #[cfg(feature = "virtual")]
     probe: Option<Arc<ValveProbe>>,
     control: Option<JoinHandle<()>>,
@@ -120,14 +123,15 @@ impl Bridge {
         );
         startup_step("latch")?;
         let inputs = Arc::new(Inputs::with_latch(EStopLatch::new(cfg.estop_latch_path())));
+        let watch = ThreadWatch::new(inputs.clone());
         #[cfg(feature = "virtual")]
         let probe = backend.take_probe();
-        let started =
-            Bridge::start_threads(backend, journal, cfg, zenoh, drain, &inputs, mdp).await;
+        let started = Bridge::start_threads(backend, journal, cfg, zenoh, drain, &watch, mdp).await;
         match started {
             Ok(parts) => Ok(Bridge {
                 inputs,
                 status: parts.status,
+                watch,
                 #[cfg(feature = "virtual")]
                 probe,
                 control: Some(parts.control),
@@ -139,7 +143,7 @@ impl Bridge {
             Err(e) => {
                 // Ends the listeners' tasks and threads (the control thread is already
                 // joined, the valves vented).
-                inputs.stop.store(true, Ordering::Release);
+                inputs.request_stop();
                 Err(e)
             }
         }
@@ -154,9 +158,10 @@ impl Bridge {
         cfg: BridgeConfig,
         zenoh: &ZenohArgs,
         drain: Duration,
-        inputs: &Arc<Inputs>,
+        watch: &Arc<ThreadWatch>,
         mdp: RobotMdp,
     ) -> anyhow::Result<Running> {
+        let inputs = watch.inputs();
         let keys = FleetKeys::new(&zenoh.fleet)?;
         let env_hash = mdp.spec.fingerprint();
         let sizes = *mdp.spec.ram.spec();
@@ -179,7 +184,7 @@ impl Bridge {
             n_actions: sizes.n_actions,
         };
         startup_step("listen")?;
-        let listeners = listen(&session, &keys, &cfg, gate, inputs).await?;
+        let listeners = listen(&session, &keys, &cfg, gate, inputs, watch).await?;
 
         let limits = SafetyLimits {
             policy_max_age: Duration::from_secs_f64(cfg.policy_max_age_s),
@@ -199,9 +204,23 @@ impl Bridge {
         let (fin_tx, fin_rx) = mpsc::channel::<Finished>();
         let controller = Controller::new(backend.hardware, params, inputs.clone(), fin_tx);
         let status = controller.status();
+        let guard = watch.guard("control");
+        let priority = cfg.control_priority;
         let control = std::thread::Builder::new()
             .name("control".into())
-            .spawn(move || controller.run())?;
+            .spawn(move || {
+                let _guard = guard;
+                if let Some(p) = priority {
+                    match make_current_thread_realtime(p) {
+                        Ok(()) => tracing::info!(priority = p, "control thread: SCHED_FIFO"),
+                        Err(e) => tracing::error!(
+                            "control thread: SCHED_FIFO priority {p} refused ({e}): running at \
+                             normal priority (allow it with LimitRTPRIO={p})"
+                        ),
+                    }
+                }
+                controller.run()
+            })?;
         let courier = Courier {
             journal,
             stamp: BatchStamp {
@@ -222,16 +241,19 @@ impl Bridge {
             cfg,
             drain,
         };
+        let guard = watch.guard("courier");
         let courier = startup_step("courier").and_then(|()| {
             Ok(std::thread::Builder::new()
                 .name("courier".into())
-                .spawn(move || courier.run())?)
+                .spawn(move || {
+                    let _guard = guard;
+                    courier.run()
+                })?)
         });
         let courier = match courier {
             Ok(c) => c,
             Err(e) => {
-                inputs.stop.store(true, Ordering::Release);
-                inputs.doorbell.ring();
+                inputs.request_stop();
                 if control.join().is_err() {
                     tracing::error!("the control thread panicked while stopping");
                 }
@@ -264,24 +286,55 @@ impl Bridge {
         self.probe.as_ref()
     }
 
-    /// Stops the loop (venting), drains the courier for the configured time, closes.
+    /// Runs until SIGINT, SIGTERM or `duration` (seconds), then [`Bridge::shutdown`]. If
+    /// the control or the courier thread ends before that (an error such as the journal's
+    /// ENOSPC, or a panic), the loop has already vented: the bridge shuts down and the
+    /// error names the thread, so that the process exits non-zero.
+    pub async fn run(self, duration: Option<f64>) -> anyhow::Result<BridgeSummary> {
+        systemd::ready();
+        let watch = self.watch.clone();
+        let ended = tokio::select! {
+            () = wait_for_stop(duration) => None,
+            name = watch.first_end() => Some(name),
+        };
+        let Some(thread) = ended else {
+            return self.shutdown().await;
+        };
+        tracing::error!(
+            thread,
+            "a bridge thread ended before a stop: vented, exiting"
+        );
+        let err = match self.shutdown().await {
+            Ok(_) => anyhow::anyhow!("it returned"),
+            Err(e) => e,
+        };
+        Err(err.context(format!("the {thread} thread ended before a stop")))
+    }
+
+    /// Stops the loop (venting), drains the courier for the configured time, closes. Both
+    /// threads are joined and the session closed whatever either thread did; the first
+    /// failure is returned.
     pub async fn shutdown(mut self) -> anyhow::Result<BridgeSummary> {
-        self.inputs.stop.store(true, Ordering::Release);
-        self.inputs.doorbell.ring();
-        if let Some(c) = self.control.take() {
-            c.join()
-                .map_err(|_| anyhow::anyhow!("control thread panicked"))?;
-        }
-        let summary = match self.courier.take() {
+        systemd::stopping();
+        self.inputs.request_stop();
+        let control = match self.control.take() {
+            Some(c) => c
+                .join()
+                .map_err(|_| anyhow::anyhow!("control thread panicked")),
+            None => Ok(()),
+        };
+        let courier = match self.courier.take() {
             Some(c) => tokio::task::spawn_blocking(move || c.join())
                 .await?
-                .map_err(|_| anyhow::anyhow!("courier thread panicked"))??,
-            None => anyhow::bail!("courier already stopped"),
+                .map_err(|_| anyhow::anyhow!("courier thread panicked"))
+                .and_then(|r| r),
+            None => Err(anyhow::anyhow!("courier already stopped")),
         };
         self.session
             .close()
             .await
             .map_err(anyhow::Error::from_boxed)?;
-        Ok(summary)
+        control?;
+        courier
     }
 }

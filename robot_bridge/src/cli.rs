@@ -1,8 +1,9 @@
 //! The `robot-bridge` command line, shared by the `robot-bridge` binary and
 //! `snakectl robot-bridge`: a config file with per-flag overrides, run until a stop signal.
 
-use crate::{Bridge, BridgeConfig, BridgeSummary};
-use keyexprs::runtime::wait_for_stop;
+use crate::hardware::Backend;
+use crate::{Bridge, BridgeConfig};
+use keyexprs::runtime::print_summary;
 use keyexprs::runtime::ZenohArgs;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -33,6 +34,10 @@ pub struct BridgeArgs {
     /// Stop after this many seconds [default: run until SIGINT/SIGTERM].
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Only claim the valves, close them and exit (the unit's `ExecStopPost=`: whatever
+    /// ended the bridge, the valves end closed). Reads the config's hardware section alone.
+    #[arg(long)]
+    pub vent: bool,
 }
 
 impl BridgeArgs {
@@ -55,10 +60,16 @@ impl BridgeArgs {
     }
 }
 
-/// Runs the bridge until SIGINT, SIGTERM or `--duration`, drains it, and returns its summary.
-pub async fn run(args: BridgeArgs) -> anyhow::Result<BridgeSummary> {
+/// Runs the bridge until SIGINT, SIGTERM or `--duration`, drains it, and prints its summary
+/// (one JSON line); an error if a bridge thread ended first ([`Bridge::run`]). With
+/// `--vent`, only vents the valves.
+pub async fn run(args: BridgeArgs) -> anyhow::Result<()> {
     let cfg = args.bridge_config()?;
+    if args.vent {
+        drop(Backend::claim(&cfg)?);
+        tracing::info!("valves vented");
+        return Ok(());
+    }
     let bridge = Bridge::start(cfg, &args.zenoh, Duration::from_millis(args.drain_ms)).await?;
-    wait_for_stop(args.duration).await;
-    bridge.shutdown().await
+    Ok(print_summary(&bridge.run(args.duration).await?)?)
 }

@@ -25,6 +25,9 @@ pub struct BridgeConfig {
     /// after the learner, or the link to it, stops. The learner's and the robot's clocks
     /// must agree to well within it (run chrony or systemd-timesyncd on both). Default 5.
     pub policy_max_age_s: f64,
+    /// `SCHED_FIFO` priority (1-99) of the control thread alone; none: normal scheduling.
+    /// The Pi's config sets 50, and its unit allows it (`LimitRTPRIO=50`). Default none.
+    pub control_priority: Option<u8>,
     /// A pose older than this (s) brings a safe stop. Default 0.25.
     pub pose_timeout_s: f64,
     /// A primitive during which the body's centre of mass came closer than this to the
@@ -57,6 +60,7 @@ impl Default for BridgeConfig {
             control_hz: 60.0,
             max_duty: 0.9,
             policy_max_age_s: 5.0,
+            control_priority: None,
             pose_timeout_s: 0.25,
             wall_margin_m: 0.24,
             estop_file: None,
@@ -161,7 +165,17 @@ pub struct RpiConfig {
     pub adc_channels: [u8; 4],
     /// Per link: curvature = `gain_per_m_per_v * (volts - zero_v)`, 1/m.
     pub calibration: [SensorCalibration; 4],
+    /// The BCM GPIO of the hardware dead-man's heartbeat: toggled every control tick while
+    /// the loop runs and is not e-stopped; its edges hold the relay on valve power
+    /// (`deploy/pi/README.md`, Safety). None: no relay fitted.
+    #[serde(default)]
+    pub heartbeat_pin: Option<u8>,
 }
+
+/// The first BCM GPIO that the Pi pulls down at boot (0..=8 are pulled up).
+const BOOT_PULL_DOWN_FROM: u8 = 9;
+/// SDA and SCL of I2C bus 1, the ADC's.
+const I2C1_PINS: [u8; 2] = [2, 3];
 
 fn yes() -> bool {
     true
@@ -241,6 +255,11 @@ impl BridgeConfig {
                 return bad(format!("{name} = {v} must be finite and > 0"));
             }
         }
+        if let Some(p) = self.control_priority {
+            if !(1..=99).contains(&p) {
+                return bad(format!("control_priority = {p} must be in [1, 99]"));
+            }
+        }
         if !(self.wall_margin_m.is_finite() && (0.0..=10.0).contains(&self.wall_margin_m)) {
             return bad(format!(
                 "wall_margin_m = {} must be in [0, 10]",
@@ -270,6 +289,21 @@ impl BridgeConfig {
                 pins.dedup();
                 if pins.len() != 8 || pins.iter().any(|&p| p > 27) {
                     return bad("valve_pins must be 8 distinct BCM GPIOs 0..=27".into());
+                }
+                if r.active_high && pins.iter().any(|&p| p < BOOT_PULL_DOWN_FROM) {
+                    return bad(format!(
+                        "valve_pins {pins:?}: BCM GPIOs below {BOOT_PULL_DOWN_FROM} are pulled up \
+                         at boot, which opens an active-high valve before the bridge runs: \
+                         use BCM {BOOT_PULL_DOWN_FROM}..=27"
+                    ));
+                }
+                if let Some(h) = r.heartbeat_pin {
+                    if h > 27 || pins.contains(&h) || I2C1_PINS.contains(&h) {
+                        return bad(format!(
+                            "heartbeat_pin = {h} must be a BCM GPIO 0..=27 that is neither a \
+                             valve pin nor I2C (2, 3)"
+                        ));
+                    }
                 }
                 if r.calibration
                     .iter()
@@ -312,5 +346,32 @@ mod tests {
             assert!(c.validate().is_err(), "{bad}");
         }
         assert!(serde_json::from_str::<BridgeConfig>(r#"{"nope": 1}"#).is_err());
+    }
+
+    #[test]
+    fn pi_pins_that_could_open_a_valve_or_clash_are_refused() {
+        let text = include_str!("../../deploy/pi/bridge.json");
+        let shipped: BridgeConfig = serde_json::from_str(text).unwrap();
+        let with = |edit: &dyn Fn(&mut RpiConfig)| {
+            let mut c = shipped.clone();
+            let HardwareConfig::Rpi(r) = &mut c.hardware else {
+                unreachable!("the shipped config is the Pi's")
+            };
+            edit(r);
+            c.validate()
+        };
+        assert!(with(&|_| {}).is_ok());
+        // BCM 5 is pulled up at boot: an active-high valve on it opens before we run.
+        let err = with(&|r| r.valve_pins[0] = [5, 27])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("pulled up at boot"), "{err}");
+        for h in [13, 2, 28] {
+            assert!(
+                with(&|r| r.heartbeat_pin = Some(h)).is_err(),
+                "heartbeat {h}"
+            );
+        }
+        assert!(with(&|r| r.heartbeat_pin = None).is_ok());
     }
 }

@@ -19,6 +19,7 @@ use crate::inputs::Inputs;
 use crate::jitter::Jitter;
 use crate::mdp::{Pose2, RobotMdp};
 use crate::safety::{assess, SafetyInputs, SafetyLimits, SafetyTracker};
+use crate::systemd::Watchdog;
 use agents::envs::snake::{MotionPrimitive, N_LINKS};
 use agents::model::{ActionId, StateId, Transition};
 use keyexprs::{JitterStats, SafetyState};
@@ -119,6 +120,18 @@ pub struct Controller {
     estop_vented_at: Option<Instant>,
     vented: bool,
     ticks: u64,
+    watchdog: Watchdog,
+}
+
+/// However the loop ends, a panic among them, the valves are left vented.
+impl Drop for Controller {
+    fn drop(&mut self) {
+        if !self.vented {
+            if let Err(e) = self.hw.vent() {
+                tracing::error!("venting as the control thread ends failed: {e}");
+            }
+        }
+    }
 }
 
 impl Controller {
@@ -163,6 +176,7 @@ impl Controller {
             estop_vented_at: None,
             vented: false,
             ticks: 0,
+            watchdog: Watchdog::from_env(),
             p,
         }
     }
@@ -201,12 +215,20 @@ impl Controller {
                 next = now + period;
             }
             self.tick(now);
+            self.watchdog.feed(now);
+            if !self.safety.state.is_estop() {
+                if let Err(e) = self.hw.heartbeat() {
+                    tracing::error!("{e}");
+                    self.hardware_fault = true;
+                }
+            }
             self.ticks += 1;
             self.publish_status(now);
         }
         if let Err(e) = self.hw.vent() {
             tracing::error!("venting at shutdown failed: {e}");
         }
+        self.vented = true;
         self.safety.enter(SafetyState::Stopped);
         self.publish_status(Instant::now());
     }
@@ -312,6 +334,9 @@ impl Controller {
             return;
         }
         self.vented = false;
+        if keyexprs::runtime::fault_armed("control_panic") {
+            panic!("the control thread panics while the valves are driven (fault switch)");
+        }
         let run = Running {
             tick: run.tick + 1,
             near_wall: run.near_wall || self.near_wall(pose),

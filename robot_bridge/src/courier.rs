@@ -60,6 +60,8 @@ struct Running {
 
 impl Courier {
     /// Runs until the control loop has ended and the drain is over; returns the summary.
+    /// On an error (the journal's disk) it returns at once: its thread's guard then stops
+    /// the loop, which vents ([`crate::supervision`]).
     pub(crate) fn run(self) -> anyhow::Result<BridgeSummary> {
         let cfg = SenderConfig {
             batch: self.cfg.batch,
@@ -90,36 +92,14 @@ impl Courier {
         };
         // Everything recovered from disk goes out first.
         run.sender.resend_all();
-        let stats_every = Duration::from_millis(c.cfg.stats_interval_ms.max(10));
-        let mut last_stats = Instant::now();
-        let mut drain_until: Option<Instant> = None;
-        loop {
-            match self.fin_rx.recv_timeout(Duration::from_millis(10)) {
-                Ok(f) => run.take(f)?,
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => {
-                    // The control loop ended: drain acks for a while.
-                    drain_until.get_or_insert_with(|| Instant::now() + self.drain);
-                }
-            }
-            match drain_until {
-                Some(_) => run.sender.poll_draining()?,
-                None => run.sender.poll()?,
-            }
-            let (deferred, _) = run.sender.deferred();
-            c.inputs.journal_full.store(
-                deferred > 0 || !run.sender.store().has_room(RECORD_RESERVE),
-                Ordering::Release,
+        if let Err(e) = run.serve(&self.fin_rx, &c, self.drain) {
+            let (_, unjournaled) = run.sender.deferred();
+            tracing::error!(
+                unjournaled_transitions = unjournaled,
+                "the courier failed, the robot vents: {e}"
             );
-            if last_stats.elapsed() >= stats_every {
-                last_stats = Instant::now();
-                c.publish_stats(&run);
-            }
-            if let Some(t) = drain_until {
-                if run.sender.is_settled() || Instant::now() >= t {
-                    break;
-                }
-            }
+            c.publish_stats(&run);
+            return Err(e);
         }
         c.publish_stats(&run);
         Ok(BridgeSummary {
@@ -131,7 +111,51 @@ impl Courier {
 }
 
 impl Running {
+    /// Takes the loop's transitions and polls the sender until the loop has ended and the
+    /// drain is over.
+    fn serve(
+        &mut self,
+        fin_rx: &Receiver<Finished>,
+        c: &Context,
+        drain: Duration,
+    ) -> anyhow::Result<()> {
+        let stats_every = Duration::from_millis(c.cfg.stats_interval_ms.max(10));
+        let mut last_stats = Instant::now();
+        let mut drain_until: Option<Instant> = None;
+        loop {
+            match fin_rx.recv_timeout(Duration::from_millis(10)) {
+                Ok(f) => self.take(f)?,
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
+                    // The control loop ended: drain acks for a while.
+                    drain_until.get_or_insert_with(|| Instant::now() + drain);
+                }
+            }
+            match drain_until {
+                Some(_) => self.sender.poll_draining()?,
+                None => self.sender.poll()?,
+            }
+            let (deferred, _) = self.sender.deferred();
+            c.inputs.journal_full.store(
+                deferred > 0 || !self.sender.store().has_room(RECORD_RESERVE),
+                Ordering::Release,
+            );
+            if last_stats.elapsed() >= stats_every {
+                last_stats = Instant::now();
+                c.publish_stats(self);
+            }
+            if let Some(t) = drain_until {
+                if self.sender.is_settled() || Instant::now() >= t {
+                    return Ok(());
+                }
+            }
+        }
+    }
+
     fn take(&mut self, f: Finished) -> anyhow::Result<()> {
+        if keyexprs::runtime::fault_armed("courier_panic") {
+            panic!("the courier thread panics (fault switch)");
+        }
         self.sender.push(&f.transition, f.policy_version)?;
         let (sum, running, episodes) = &mut self.returns;
         *running += f.transition.reward as f64;
@@ -201,6 +225,9 @@ impl Context {
                 unacked_transitions: journal.unacked_transitions() + deferred_transitions,
                 recovered_batches: c.recovered_batches,
                 torn_bytes: c.torn_bytes,
+                corrupt_records: c.corrupt_records,
+                corrupt_bytes: c.corrupt_bytes,
+                quarantined_segments: c.quarantined_segments,
                 upgraded_batches: c.upgraded_batches,
                 full_stops: st.safety.journal_full_stops,
             },

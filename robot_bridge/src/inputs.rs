@@ -17,6 +17,7 @@
 use crate::config::{BridgeConfig, PoseSourceKind};
 use crate::latch::{EStopLatch, LatchRecord};
 use crate::mdp::Pose2;
+use crate::supervision::ThreadWatch;
 use anyhow::Context;
 use keyexprs::runtime::{fetch_latest_policy, LearnerPresence};
 use keyexprs::{
@@ -128,6 +129,12 @@ impl Inputs {
             latch: Some(latch),
             ..Inputs::default()
         }
+    }
+
+    /// Asks the loop to stop (it vents) and wakes it.
+    pub fn request_stop(&self) {
+        self.stop.store(true, Ordering::Release);
+        self.doorbell.ring();
     }
 
     /// Takes `p` if it is newer than the held policy: a later version, or the same one
@@ -252,14 +259,15 @@ pub(crate) struct Listeners {
     pub(crate) learners: LearnerPresence,
 }
 
-/// Subscribes to every Zenoh input, asks `policy/latest` once, and starts the local
-/// e-stop watchers.
+/// Subscribes to every Zenoh input, asks `policy/latest` once, and starts the policy
+/// re-query and the local e-stop watchers, each under a guard of `watch`.
 pub(crate) async fn listen(
     session: &Session,
     keys: &FleetKeys,
     cfg: &BridgeConfig,
     gate: PolicyGate,
     inputs: &Arc<Inputs>,
+    watch: &Arc<ThreadWatch>,
 ) -> anyhow::Result<Listeners> {
     let mut subscribers = Vec::new();
     {
@@ -336,8 +344,8 @@ pub(crate) async fn listen(
     if let Err(e) = fetch_latest_policy(session, keys, Duration::from_secs(1), offer).await {
         tracing::warn!("policy/latest query failed: {e}");
     }
-    spawn_policy_requery(session, keys, gate, inputs, cfg.policy_max_age_s);
-    spawn_local_estops(cfg, inputs)?;
+    spawn_policy_requery(session, keys, gate, inputs, cfg.policy_max_age_s, watch);
+    spawn_local_estops(cfg, inputs, watch)?;
     Ok(Listeners {
         subscribers,
         learners,
@@ -353,10 +361,13 @@ fn spawn_policy_requery(
     gate: PolicyGate,
     inputs: &Arc<Inputs>,
     policy_max_age_s: f64,
+    watch: &Arc<ThreadWatch>,
 ) {
     let (session, keys, inputs) = (session.clone(), keys.clone(), inputs.clone());
     let renew_after = Duration::from_secs_f64(policy_max_age_s / 2.0);
+    let guard = watch.guard("policy-requery");
     tokio::spawn(async move {
+        let _guard = guard;
         while !inputs.stop.load(Ordering::Acquire) {
             tokio::time::sleep(Duration::from_secs(1)).await;
             let due = inputs
@@ -375,12 +386,18 @@ fn spawn_policy_requery(
 }
 
 /// SIGUSR1/SIGUSR2 and the e-stop file.
-fn spawn_local_estops(cfg: &BridgeConfig, inputs: &Arc<Inputs>) -> anyhow::Result<()> {
+fn spawn_local_estops(
+    cfg: &BridgeConfig,
+    inputs: &Arc<Inputs>,
+    watch: &Arc<ThreadWatch>,
+) -> anyhow::Result<()> {
     use tokio::signal::unix::{signal, SignalKind};
     let mut engage = signal(SignalKind::user_defined1()).context("SIGUSR1 handler")?;
     let mut release = signal(SignalKind::user_defined2()).context("SIGUSR2 handler")?;
     let i = inputs.clone();
+    let guard = watch.guard("signal-estop");
     tokio::spawn(async move {
+        let _guard = guard;
         loop {
             tokio::select! {
                 Some(()) = engage.recv() => {
@@ -394,9 +411,11 @@ fn spawn_local_estops(cfg: &BridgeConfig, inputs: &Arc<Inputs>) -> anyhow::Resul
     });
     if let Some(path) = cfg.estop_file.clone() {
         let i = inputs.clone();
+        let guard = watch.guard("estop-file");
         std::thread::Builder::new()
             .name("estop-file".into())
             .spawn(move || {
+                let _guard = guard;
                 let what = path.display().to_string();
                 while !i.stop.load(Ordering::Acquire) {
                     match (path.exists(), i.estop_file.load(Ordering::Acquire)) {

@@ -12,6 +12,8 @@
 //!   [`mdp`]: the snake MDP it acts in.
 //! - [`inputs`]: what the loop reads (policy, pose, e-stops) and the Zenoh and local
 //!   sources that write it; [`latch`]: the file that holds an e-stop across restarts.
+//! - Supervision: a thread that ends before a stop vents the robot and ends the process;
+//!   under systemd the control loop feeds its watchdog and runs at real-time priority.
 //! - The courier thread batches, journals and publishes the transitions; [`journal`]: the
 //!   crash-safe, bounded, append-only journal.
 
@@ -26,7 +28,10 @@ pub mod jitter;
 pub mod journal;
 pub mod latch;
 pub mod mdp;
+mod realtime;
 pub mod safety;
+mod supervision;
+mod systemd;
 
 pub use bridge::{Bridge, BridgeSummary, STARTUP_STEPS};
 pub use config::BridgeConfig;

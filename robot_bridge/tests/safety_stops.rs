@@ -90,9 +90,15 @@ async fn estop_vents_within_one_period() {
             "e-stop via {}: vented after {latency:?}",
             if round % 2 == 0 { "cmd/estop" } else { "file" }
         );
-        // Stays vented while engaged.
+        // Stays vented while engaged, and the hardware dead-man's heartbeat is silent (one
+        // beat may have gone out in the tick that saw the command).
+        let beats = probe.heartbeats();
         tokio::time::sleep(Duration::from_millis(100)).await;
         assert!(probe.vented_since().is_some());
+        assert!(
+            probe.heartbeats() <= beats + 1,
+            "the heartbeat went on during the e-stop"
+        );
         if round % 2 == 1 {
             // Taking the file away ends the file's e-stop, not the latch.
             std::fs::remove_file(&estop_file).unwrap();
@@ -108,6 +114,11 @@ async fn estop_vents_within_one_period() {
         }
         // Only an explicit release moves the robot again.
         publisher.put(estop(false)).await.unwrap();
+        let beats = probe.heartbeats();
+        wait_for("the heartbeat to resume", Duration::from_secs(1), || {
+            probe.heartbeats() > beats + 1
+        })
+        .await;
     }
     let worst = latencies.iter().max().unwrap();
     assert!(

@@ -9,7 +9,6 @@ mod learner;
 mod record;
 mod render;
 mod replay;
-mod robot_bridge;
 mod router;
 mod sim_worker;
 mod status;
@@ -103,7 +102,7 @@ impl Command {
             Command::Router(args) => router::run(&args).await,
             Command::Learner(args) => learner::run(args).await,
             Command::SimWorker(args) => sim_worker::run(args).await,
-            Command::RobotBridge(args) => robot_bridge::run(args).await,
+            Command::RobotBridge(args) => ::robot_bridge::cli::run(args).await,
             Command::Faults(args) => faults::run(&args).await,
             Command::Top(args) => top::run(&args).await,
             Command::Record(args) => Ok(print_summary(&record::run(&args).await?)?),

@@ -7,8 +7,10 @@
 //! not hold the variable's name.
 //!
 //! The switches: `planner_panic` (the learner's policy-maker thread panics on its first
-//! request) and `startup_fails_at_<step>` (the robot bridge's start-up fails at that step,
-//! `robot_bridge::STARTUP_STEPS`).
+//! request), `startup_fails_at_<step>` (the robot bridge's start-up fails at that step,
+//! `robot_bridge::STARTUP_STEPS`), `journal_enospc` (every journal append fails with
+//! ENOSPC), `control_panic` (the bridge's control thread panics while the valves are
+//! driven) and `courier_panic` (the courier thread panics on its next transition).
 
 /// Whether fault switch `name` is armed in this process.
 #[cfg(feature = "fault-switches")]

@@ -16,7 +16,5 @@ struct Cli {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     keyexprs::runtime::init_logging("info");
-    Ok(keyexprs::runtime::print_summary(
-        &robot_bridge::cli::run(Cli::parse().args).await?,
-    )?)
+    robot_bridge::cli::run(Cli::parse().args).await
 }

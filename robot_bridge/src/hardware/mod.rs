@@ -86,4 +86,8 @@ pub trait Hardware: Send {
     /// Puts the robot back at the start after a goal; `false` if it cannot (a real robot
     /// waits for a person to carry it back).
     fn reset_episode(&mut self) -> bool;
+    /// One beat of the hardware dead-man, once per control tick while the loop runs and is
+    /// not e-stopped: the Pi toggles its heartbeat pin, which holds the relay on valve power
+    /// (`deploy/pi/README.md`, Safety); the virtual robot counts the beats.
+    fn heartbeat(&mut self) -> Result<(), HardwareError>;
 }

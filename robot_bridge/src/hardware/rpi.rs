@@ -37,7 +37,8 @@ fn ads1115_config(channel: u8) -> u16 {
         | 0b11
 }
 
-/// The Pi's valves and sensors.
+/// The Pi's valves and sensors. Dropping it (a clean exit, a failed start-up, a panic of
+/// the control thread) closes every valve and leaves its pin driven at the closed level.
 pub struct RpiRobot {
     valves: Vec<[OutputPin; 2]>,
     active_high: bool,
@@ -48,6 +49,7 @@ pub struct RpiRobot {
     calibration: [SensorCalibration; N_LINKS],
     converting: usize,
     curvature: [f64; N_LINKS],
+    heartbeat: Option<OutputPin>,
 }
 
 fn hw<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> HardwareError + '_ {
@@ -62,14 +64,30 @@ impl RpiRobot {
         for pair in cfg.valve_pins {
             let pin = |n: u8| -> Result<OutputPin, HardwareError> {
                 let p = gpio.get(n).map_err(hw("claiming a valve pin"))?;
-                Ok(if cfg.active_high {
+                let mut pin = if cfg.active_high {
                     p.into_output_low()
                 } else {
                     p.into_output_high()
-                })
+                };
+                // On exit the pin keeps the closed level the drop drives it to, instead of
+                // going back to an input left to float (see deploy/pi/README.md, Safety).
+                pin.set_reset_on_drop(false);
+                Ok(pin)
             };
             valves.push([pin(pair[0])?, pin(pair[1])?]);
         }
+        let heartbeat = match cfg.heartbeat_pin {
+            Some(n) => {
+                let mut pin = gpio
+                    .get(n)
+                    .map_err(hw("claiming the heartbeat pin"))?
+                    .into_output_low();
+                // Low on exit: the relay's driver sees no edges and drops valve power.
+                pin.set_reset_on_drop(false);
+                Some(pin)
+            }
+            None => None,
+        };
         let mut i2c = I2c::with_bus(cfg.i2c_bus).map_err(hw("opening I2C"))?;
         i2c.set_slave_address(cfg.adc_address)
             .map_err(hw("addressing the ADS1115"))?;
@@ -83,6 +101,7 @@ impl RpiRobot {
             calibration: cfg.calibration,
             converting: 0,
             curvature: [0.0; N_LINKS],
+            heartbeat,
         };
         robot.start_conversion()?;
         Ok(robot)
@@ -141,12 +160,22 @@ impl Hardware for RpiRobot {
     fn reset_episode(&mut self) -> bool {
         false
     }
+
+    fn heartbeat(&mut self) -> Result<(), HardwareError> {
+        if let Some(pin) = &mut self.heartbeat {
+            pin.toggle();
+        }
+        Ok(())
+    }
 }
 
 impl Drop for RpiRobot {
     fn drop(&mut self) {
         if let Err(e) = self.vent() {
             tracing::error!("venting on shutdown failed: {e}");
+        }
+        if let Some(pin) = &mut self.heartbeat {
+            pin.set_low();
         }
         for pin in self.valves.iter_mut().flatten() {
             let _ = pin.clear_pwm();

@@ -46,12 +46,18 @@ impl RealityGap {
 pub struct ValveProbe {
     vented_since: Mutex<Option<Instant>>,
     max_duty_bits: AtomicU64,
+    heartbeats: AtomicU64,
 }
 
 impl ValveProbe {
     /// When every chamber was last vented, if they are vented now.
     pub fn vented_since(&self) -> Option<Instant> {
         *self.vented_since.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Heartbeats so far ([`Hardware::heartbeat`]).
+    pub fn heartbeats(&self) -> u64 {
+        self.heartbeats.load(Ordering::Acquire)
     }
 
     /// The largest |duty| any valve was commanded.
@@ -134,6 +140,11 @@ impl Hardware for VirtualRobot {
             }
         }
         self.world.run(self.steps(period_s));
+        Ok(())
+    }
+
+    fn heartbeat(&mut self) -> Result<(), HardwareError> {
+        self.probe.heartbeats.fetch_add(1, Ordering::AcqRel);
         Ok(())
     }
 

@@ -7,9 +7,16 @@
 //! [`TransitionBatch`] exactly as sent (it names its run id and sequence number). Each
 //! record is written with one `write` and `fdatasync`ed before the batch is published.
 //!
-//! **Crash safety.** On open every segment is scanned; the first record whose header or
-//! payload is incomplete, whose CRC does not match, or whose payload does not decode ends
-//! the segment: the file is truncated there and the cut bytes are counted (`torn_bytes`).
+//! **Crash safety.** On open every segment is scanned. A record cut short by the end of the
+//! file (a write a crash interrupted, never published) is a torn tail: the file is
+//! truncated there and the cut bytes are counted (`torn_bytes`).
+//!
+//! **Recovery never destroys data.** A segment of an unknown format version or with a bad
+//! header is moved, unread, to `quarantine/` (`quarantined_segments`). A record whose CRC
+//! does not match, or whose payload does not decode, is skipped by its length and the rest
+//! of the segment is still read; a length that cannot be right (0, or above 16 MiB) makes
+//! the rest unreadable. Either way the segment as found is first copied to `quarantine/`,
+//! and what is lost is logged and counted (`corrupt_records`, `corrupt_bytes`).
 //! A record of an earlier wire schema (a journal kept across an upgrade) is not corrupt: it
 //! is upgraded in memory ([`keyexprs::upgrade_batch`]) and resent in the current schema,
 //! counted in `upgraded_batches`.
@@ -23,13 +30,13 @@
 //! **Exactly once.** Recovered batches are resent with their original `(run id, seq)`, so
 //! the learner's per-run de-duplication counts each once however often it is resent.
 
-use keyexprs::{decode, upgrade_batch, Ack, TransitionBatch};
-use std::borrow::Cow;
-use std::collections::{BTreeMap, VecDeque};
+use keyexprs::Ack;
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::fs::{self, File, OpenOptions};
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use watermark::Watermark;
 
 /// The segment header: magic and format.
 const MAGIC: &[u8; 4] = b"SNKJ";
@@ -39,8 +46,10 @@ pub const JOURNAL_FORMAT: u32 = 1;
 const SEGMENT_HEADER: u64 = 8;
 /// Bytes of a record header.
 const RECORD_HEADER: u64 = 8;
-/// Largest payload accepted on recovery (a larger length field is a torn or corrupt one).
+/// Largest payload accepted on recovery (a larger length field is a corrupt one).
 const MAX_PAYLOAD: u32 = 16 << 20;
+/// The subdirectory where segments and copies that recovery could not fully read are kept.
+pub const QUARANTINE: &str = "quarantine";
 
 /// Why an append or open failed.
 #[derive(Debug, thiserror::Error)]
@@ -78,6 +87,8 @@ struct Segment {
     id: u64,
     bytes: u64,
     live: usize,
+    /// The runs it holds records of.
+    runs: BTreeSet<u64>,
 }
 
 /// What a journal holds and has done.
@@ -85,8 +96,18 @@ struct Segment {
 pub struct JournalCounters {
     /// Batches recovered from disk at open.
     pub recovered_batches: u64,
-    /// Bytes cut off torn or corrupt tails at open.
+    /// Bytes of torn tails cut off at open.
     pub torn_bytes: u64,
+    /// Records skipped at open (bad CRC, undecodable, or an unreadable rest of a segment).
+    pub corrupt_records: u64,
+    /// Bytes of those records.
+    pub corrupt_bytes: u64,
+    /// Segments moved to `quarantine/` unread (another format, a bad header).
+    pub quarantined_segments: u64,
+    /// Batches found at open that the acknowledged watermark covers: not resent.
+    pub settled_batches: u64,
+    /// A watermark that could not be read at open (everything on disk is then resent).
+    pub unreadable_watermarks: u64,
     /// Recovered batches of an earlier wire schema, upgraded to the current one.
     pub upgraded_batches: u64,
     /// Appends refused at the bound.
@@ -108,6 +129,7 @@ pub struct Journal {
     active: Option<File>,
     bytes: u64,
     pending: BTreeMap<(u64, u64), Pending>,
+    watermark: Watermark,
     pub counters: JournalCounters,
 }
 
@@ -146,89 +168,22 @@ impl Journal {
             active: None,
             bytes: 0,
             pending: BTreeMap::new(),
+            watermark: Watermark::new(),
             counters: JournalCounters::default(),
         };
+        match Watermark::load(dir) {
+            Ok(w) => j.watermark = w,
+            Err(why) => {
+                tracing::error!("journal watermark unreadable, resending everything: {why}");
+                j.counters.unreadable_watermarks += 1;
+            }
+        }
         for id in ids {
             j.recover_segment(id)?;
         }
         j.delete_settled_segments()?;
+        j.store_watermark(false)?;
         Ok(j)
-    }
-
-    /// Reads segment `id`, keeps its intact records, truncates it after the last one.
-    fn recover_segment(&mut self, id: u64) -> Result<(), JournalError> {
-        let path = segment_path(&self.dir, id);
-        let mut data = Vec::new();
-        File::open(&path)?.read_to_end(&mut data)?;
-        let mut good = 0usize;
-        let mut live = 0usize;
-        if data.len() as u64 >= SEGMENT_HEADER
-            && &data[..4] == MAGIC
-            && u32::from_le_bytes([data[4], data[5], data[6], data[7]]) == JOURNAL_FORMAT
-        {
-            good = SEGMENT_HEADER as usize;
-            while let Some((len, rec)) = parse_record(&data[good..]) {
-                // The batch's identity, read from its current-schema form.
-                let read = upgrade_batch(rec).and_then(|payload| {
-                    let b = decode::<TransitionBatch>(&payload)?;
-                    let found = ((b.run_id, b.seq), b.transitions.len() as u64);
-                    Ok((payload, found))
-                });
-                let (payload, (key, transitions)) = match read {
-                    Ok(r) => r,
-                    Err(e) => {
-                        tracing::error!(
-                            "journal {}: a record with a good CRC does not decode: {e}",
-                            path.display()
-                        );
-                        break;
-                    }
-                };
-                if matches!(payload, Cow::Owned(_)) {
-                    self.counters.upgraded_batches += 1;
-                }
-                if self
-                    .pending
-                    .insert(
-                        key,
-                        Pending {
-                            payload: payload.to_vec(),
-                            transitions,
-                            segment: id,
-                            sent_at: None,
-                        },
-                    )
-                    .is_none()
-                {
-                    live += 1;
-                }
-                good += len;
-                self.counters.recovered_batches += 1;
-            }
-        }
-        let cut = data.len() - good;
-        if cut > 0 {
-            tracing::warn!(
-                "journal {}: cutting off a torn or corrupt tail of {cut} bytes",
-                path.display()
-            );
-            self.counters.torn_bytes += cut as u64;
-            if good == 0 {
-                fs::remove_file(&path)?;
-                sync_dir(&self.dir)?;
-                return Ok(());
-            }
-            let f = OpenOptions::new().write(true).open(&path)?;
-            f.set_len(good as u64)?;
-            f.sync_all()?;
-        }
-        self.bytes += good as u64;
-        self.segments.push_back(Segment {
-            id,
-            bytes: good as u64,
-            live,
-        });
-        Ok(())
     }
 
     /// Appends one encoded batch (`run_id`, `seq` as it names them), durably.
@@ -239,6 +194,9 @@ impl Journal {
         transitions: u64,
         payload: &[u8],
     ) -> Result<(), JournalError> {
+        if keyexprs::runtime::fault_armed("journal_enospc") {
+            return Err(std::io::Error::from_raw_os_error(libc::ENOSPC).into());
+        }
         let record = RECORD_HEADER + payload.len() as u64;
         let needs_new = match (&self.active, self.segments.back()) {
             (Some(_), Some(s)) => s.bytes + record > self.segment_bytes && s.bytes > SEGMENT_HEADER,
@@ -268,6 +226,7 @@ impl Journal {
         let seg = self.segments.back_mut().expect("a segment is open");
         seg.bytes += record;
         seg.live += 1;
+        seg.runs.insert(run_id);
         let segment = seg.id;
         self.bytes += record;
         self.pending.insert(
@@ -305,15 +264,21 @@ impl Journal {
             id,
             bytes: SEGMENT_HEADER,
             live: 0,
+            runs: BTreeSet::new(),
         });
         self.active = Some(f);
         Ok(())
     }
 
     /// Applies the learner's acknowledgement: frees every batch of each run up to its
-    /// highest contiguous sequence number, and deletes segments left with none.
+    /// highest contiguous sequence number, deletes segments left with none, and moves the
+    /// persisted watermark ([`watermark`]).
     pub fn ack(&mut self, ack: &Ack) -> Result<(), JournalError> {
+        let mut moved = false;
         for r in &ack.runs {
+            if self.segments.iter().any(|s| s.runs.contains(&r.run_id)) {
+                moved |= self.watermark.raise(r.run_id, r.highest_contiguous_seq);
+            }
             let covered: Vec<(u64, u64)> = self
                 .pending
                 .range((r.run_id, 0)..=(r.run_id, r.highest_contiguous_seq))
@@ -331,7 +296,22 @@ impl Journal {
                 }
             }
         }
-        self.delete_settled_segments()
+        self.delete_settled_segments()?;
+        self.store_watermark(moved)
+    }
+
+    /// Forgets the watermark of runs no longer on disk, and writes it if that or an
+    /// acknowledgement (`moved`) changed it.
+    fn store_watermark(&mut self, moved: bool) -> Result<(), JournalError> {
+        let on_disk: BTreeSet<u64> = self
+            .segments
+            .iter()
+            .flat_map(|s| s.runs.iter().copied())
+            .collect();
+        if self.watermark.keep_runs(&on_disk) || moved {
+            self.watermark.store(&self.dir)?;
+        }
+        Ok(())
     }
 
     /// Deletes every segment with no unacknowledged record, except the one being appended to.
@@ -405,21 +385,8 @@ impl Journal {
     }
 }
 
-/// Parses one record at the start of `data`: its total length and payload, if intact.
-fn parse_record(data: &[u8]) -> Option<(usize, &[u8])> {
-    if data.len() < RECORD_HEADER as usize {
-        return None;
-    }
-    let len = u32::from_le_bytes([data[0], data[1], data[2], data[3]]);
-    let crc = u32::from_le_bytes([data[4], data[5], data[6], data[7]]);
-    if len == 0 || len > MAX_PAYLOAD {
-        return None;
-    }
-    let end = RECORD_HEADER as usize + len as usize;
-    let payload = data.get(RECORD_HEADER as usize..end)?;
-    (crc32fast::hash(payload) == crc).then_some((end, payload))
-}
-
+mod recovery;
 mod store;
 #[cfg(test)]
 mod tests;
+pub mod watermark;

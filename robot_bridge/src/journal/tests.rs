@@ -2,7 +2,9 @@
 
 use super::*;
 use agents::model::Transition;
-use keyexprs::{encode, BatchStamp, PackedTransitions, RunAck, Source, SCHEMA_VERSION};
+use keyexprs::{
+    encode, BatchStamp, PackedTransitions, RunAck, Source, TransitionBatch, SCHEMA_VERSION,
+};
 
 pub(crate) fn batch_bytes(run_id: u64, seq: u64, n: usize) -> Vec<u8> {
     let ts: Vec<Transition> = (0..n)
@@ -28,6 +30,16 @@ fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("journal-{name}-{}", std::process::id()));
     let _ = fs::remove_dir_all(&d);
     d
+}
+
+/// A journal in `dir` (64 KiB segments) holding batches `0..n` of run 1, two transitions
+/// each.
+fn filled(dir: &Path, n: u64) -> Journal {
+    let mut j = Journal::open(dir, 1 << 20, 1 << 16, true).unwrap();
+    for seq in 0..n {
+        j.append(1, seq, 2, &batch_bytes(1, seq, 2)).unwrap();
+    }
+    j
 }
 
 fn ack(run_id: u64, hc: u64) -> Ack {
@@ -67,11 +79,7 @@ fn everything_survives_a_reopen_and_acks_free_segments() {
 #[test]
 fn a_torn_tail_is_cut_off_never_misread() {
     let dir = tmp("torn");
-    let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
-    for seq in 0..5 {
-        j.append(1, seq, 2, &batch_bytes(1, seq, 2)).unwrap();
-    }
-    drop(j);
+    filled(&dir, 5);
     let path = segment_path(&dir, 0);
     let full = fs::read(&path).unwrap();
     let record = RECORD_HEADER as usize + batch_bytes(1, 4, 2).len();
@@ -92,14 +100,106 @@ fn a_torn_tail_is_cut_off_never_misread() {
         drop(j);
         fs::write(&path, &full).unwrap();
     }
-    // A flipped payload byte in the last record: its CRC fails, it is cut.
-    let mut flipped = full.clone();
-    let last = flipped.len() - 3;
-    flipped[last] ^= 0x40;
-    fs::write(&path, &flipped).unwrap();
-    let j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The files in `dir`'s quarantine, with their bytes.
+fn quarantined(dir: &Path) -> Vec<Vec<u8>> {
+    match fs::read_dir(dir.join(QUARANTINE)) {
+        Err(_) => Vec::new(),
+        Ok(entries) => entries
+            .map(|e| fs::read(e.unwrap().path()).unwrap())
+            .collect(),
+    }
+}
+
+#[test]
+fn a_bad_crc_record_is_skipped_and_the_rest_is_read() {
+    let dir = tmp("bad-crc");
+    filled(&dir, 5);
+    let path = segment_path(&dir, 0);
+    let record = RECORD_HEADER as usize + batch_bytes(1, 0, 2).len();
+    // Flip a payload byte of the middle record (seq 2): its CRC fails.
+    let mut data = fs::read(&path).unwrap();
+    data[SEGMENT_HEADER as usize + 2 * record + RECORD_HEADER as usize + 3] ^= 0x40;
+    fs::write(&path, &data).unwrap();
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
     assert_eq!(j.counters.recovered_batches, 4);
-    assert_eq!(j.counters.torn_bytes, record as u64);
+    assert_eq!(j.counters.corrupt_records, 1);
+    assert_eq!(j.counters.corrupt_bytes, record as u64);
+    assert_eq!(j.counters.torn_bytes, 0);
+    let sent = j.due(Instant::now(), Duration::ZERO);
+    let want: Vec<Vec<u8>> = [0, 1, 3, 4].map(|s| batch_bytes(1, s, 2)).to_vec();
+    assert_eq!(sent, want, "the records after the bad one are read");
+    // The segment as found is kept aside.
+    assert_eq!(quarantined(&dir), vec![data]);
+    // Acknowledging everything frees the segment; the quarantine stays for a person.
+    j.ack(&ack(1, 4)).unwrap();
+    assert!(!path.exists());
+    assert_eq!(quarantined(&dir).len(), 1);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_segment_of_another_format_or_a_bad_header_is_quarantined_not_deleted() {
+    for (what, edit) in [
+        ("a newer format", (4usize, 2u8)),
+        ("no magic", (0usize, b'X')),
+    ] {
+        let dir = tmp("foreign");
+        filled(&dir, 3);
+        let path = segment_path(&dir, 0);
+        let mut data = fs::read(&path).unwrap();
+        data[edit.0] = edit.1;
+        fs::write(&path, &data).unwrap();
+        let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+        assert_eq!(j.counters.quarantined_segments, 1, "{what}");
+        assert_eq!(j.counters.recovered_batches, 0, "{what}");
+        assert!(!path.exists(), "{what}: left in place");
+        assert_eq!(
+            quarantined(&dir),
+            vec![data],
+            "{what}: not kept byte for byte"
+        );
+        // The journal goes on in a fresh segment.
+        j.append(2, 0, 1, &batch_bytes(2, 0, 1)).unwrap();
+        drop(j);
+        let j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+        assert_eq!(j.counters.recovered_batches, 1, "{what}");
+        assert_eq!(
+            j.counters.quarantined_segments, 0,
+            "{what}: quarantined twice"
+        );
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[test]
+fn an_impossible_length_keeps_the_segment_as_found_and_counts_the_rest() {
+    let dir = tmp("bad-len");
+    filled(&dir, 4);
+    let path = segment_path(&dir, 0);
+    let record = RECORD_HEADER as usize + batch_bytes(1, 0, 2).len();
+    let mut data = fs::read(&path).unwrap();
+    let at = SEGMENT_HEADER as usize + record;
+    data[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    fs::write(&path, &data).unwrap();
+    let j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    assert_eq!(j.counters.recovered_batches, 1);
+    assert_eq!(j.counters.corrupt_bytes, 3 * record as u64);
+    assert_eq!(quarantined(&dir), vec![data]);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_torn_segment_header_is_removed() {
+    let dir = tmp("torn-header");
+    fs::create_dir_all(&dir).unwrap();
+    fs::write(segment_path(&dir, 0), &MAGIC[..3]).unwrap();
+    let j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    assert_eq!(j.counters.torn_bytes, 3);
+    assert_eq!(j.counters.quarantined_segments, 0);
+    assert!(!segment_path(&dir, 0).exists());
     fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -208,5 +308,56 @@ fn a_segment_id_without_successor_is_an_error_not_a_wrap() {
     );
     // Nothing was lost: the recovered batch is still pending.
     assert_eq!(j.unacked_transitions(), 3);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_batch_found_in_two_segments_counts_once_and_both_are_freed() {
+    let dir = tmp("twice");
+    filled(&dir, 3);
+    // A copy of the segment under the next id (a restored backup, say).
+    fs::copy(segment_path(&dir, 0), segment_path(&dir, 1)).unwrap();
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    assert_eq!(j.unacked_batches(), 3);
+    assert_eq!(j.unacked_transitions(), 6);
+    j.ack(&ack(1, 2)).unwrap();
+    assert!(!segment_path(&dir, 0).exists(), "the first segment leaked");
+    assert!(!segment_path(&dir, 1).exists(), "the copy leaked");
+    assert_eq!(j.bytes(), 0);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_restart_does_not_resend_what_was_acknowledged() {
+    let dir = tmp("watermark");
+    let mut j = filled(&dir, 5);
+    // 0..=2 acknowledged; the segment stays, for 3 and 4.
+    j.ack(&ack(1, 2)).unwrap();
+    assert!(segment_path(&dir, 0).exists());
+    drop(j);
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    assert_eq!(j.counters.settled_batches, 3);
+    assert_eq!(j.counters.recovered_batches, 2);
+    let sent = j.due(Instant::now(), Duration::ZERO);
+    assert_eq!(sent, vec![batch_bytes(1, 3, 2), batch_bytes(1, 4, 2)]);
+    assert_eq!(j.lowest_pending(1), Some(3));
+    // The rest acknowledged: the segment and the watermark go.
+    j.ack(&ack(1, 4)).unwrap();
+    assert!(!segment_path(&dir, 0).exists());
+    assert!(!dir.join(watermark::WATERMARK_FILE).exists());
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_unreadable_watermark_resends_everything_and_is_counted() {
+    let dir = tmp("watermark-bad");
+    let mut j = filled(&dir, 3);
+    j.ack(&ack(1, 0)).unwrap();
+    drop(j);
+    fs::write(dir.join(watermark::WATERMARK_FILE), b"{not json").unwrap();
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    assert_eq!(j.counters.unreadable_watermarks, 1);
+    assert_eq!(j.counters.settled_batches, 0);
+    assert_eq!(j.due(Instant::now(), Duration::ZERO).len(), 3);
     fs::remove_dir_all(&dir).unwrap();
 }

@@ -49,7 +49,13 @@ pub async fn bridge_and_peer(fleet: &str, cfg: BridgeConfig) -> (Bridge, zenoh::
         ..ZenohArgs::default()
     };
     let bridge = Bridge::start(cfg, &zargs, Duration::ZERO).await.unwrap();
-    let peer = ZenohArgs {
+    (bridge, peer_of(fleet, endpoint).await)
+}
+
+/// A peer session of `fleet` connected to `endpoint` (the operator's or the learner's side
+/// of a bridge listening there).
+pub async fn peer_of(fleet: &str, endpoint: String) -> zenoh::Session {
+    ZenohArgs {
         fleet: fleet.into(),
         connect: vec![endpoint],
         mode: Some(Mode::Peer),
@@ -57,6 +63,5 @@ pub async fn bridge_and_peer(fleet: &str, cfg: BridgeConfig) -> (Bridge, zenoh::
     }
     .open()
     .await
-    .unwrap();
-    (bridge, peer)
+    .unwrap()
 }
