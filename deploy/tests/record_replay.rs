@@ -11,8 +11,10 @@ use learner::Checkpoint;
 use std::path::Path;
 use std::time::Duration;
 
+/// The checkpoint at `path`, of a learner on the default grid.
 fn checkpoint(path: &str) -> Checkpoint {
-    Checkpoint::load(Path::new(path))
+    let spec = *agents::envs::EnvArgs::default().spec().unwrap().ram.spec();
+    Checkpoint::load(Path::new(path), spec)
         .unwrap()
         .expect("checkpoint written")
 }

@@ -1,30 +1,109 @@
 //! The learner's checkpoint: the ingest state (both count tables, the de-duplication
-//! ledgers, the counters), the last published policy version and the agent. Written
-//! atomically: a temp file beside the target, fsync, rename, fsync of the directory.
+//! ledgers, the counters), the last published policy version and the agent, with what they
+//! belong to (fleet, env-spec hash, agent configuration).
+//!
+//! **File.** `SNKC` | format (u32 LE) | CRC-32 of the body (u32 LE) | body (postcard). The
+//! format is read first, so a checkpoint of another layout is named as such; the CRC catches
+//! a damaged body before it is decoded; on load the state's invariants are checked
+//! ([`IngestState::check`]). Written atomically (a temp file beside it, fsync, rename, fsync
+//! of the directory).
+//!
+//! **Generations.** Each save keeps the one before as `<file>.prev`. A newest checkpoint
+//! that is missing (a crash between the two renames), damaged or breaks an invariant is
+//! reported, naming the file, and the previous generation is loaded instead. A checkpoint of
+//! another format is refused outright: it is not damaged, and an older generation would
+//! silently roll the learner back.
 
 use crate::ingest::IngestState;
 use agents::learners::AnyLearner;
+use agents::model::RamSpec;
 use atomic_write_file::AtomicWriteFile;
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Bumped whenever the layout below changes (2: the SC-Rmax learners carry their
 /// exploration, type evidence, bonus table and held identifications; 3: count tables carry
 /// displacement moments, SC-Rmax its sites, frames and relocation laws; 4: the rejection
-/// counters carry `key_mismatch`).
-pub const CHECKPOINT_FORMAT: u32 = 4;
+/// counters carry `key_mismatch`; 5: magic, CRC and the agent configuration).
+pub const CHECKPOINT_FORMAT: u32 = 5;
+/// The first bytes of a checkpoint file.
+const MAGIC: &[u8; 4] = b"SNKC";
+/// Magic, format and CRC.
+const HEADER: usize = 12;
+
+/// What shapes the agent's state: a checkpoint written under one configuration is refused
+/// under another (`learner` flags `--agent`, `--clusters`, `--m`, `--exploration`,
+/// `--agent-seed`, `--real-weight`, `--sim-prior-strength`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentConfig {
+    /// The agent's name (`sc_rmax`, `sc_rmax_auto`, `rmax`, `oracle`).
+    pub agent: String,
+    /// SC-Rmax's number of types (1 for the others and for `auto`).
+    pub n_types: usize,
+    /// The known-ness threshold m.
+    pub m: f64,
+    /// SC-Rmax's exploration.
+    pub exploration: String,
+    /// The agent's seed.
+    pub seed: u64,
+    /// The weight of one real transition.
+    pub real_weight: f64,
+    /// The sim prior's strength c.
+    pub sim_prior_strength: f64,
+}
+
+impl AgentConfig {
+    /// `Ok` if `self` (the learner's) may resume a checkpoint made under `theirs`; otherwise
+    /// a message naming each difference.
+    pub fn admits(&self, theirs: &AgentConfig) -> Result<(), String> {
+        let mut diffs = Vec::new();
+        let mut field = |name: &str, ours: String, them: String| {
+            if ours != them {
+                diffs.push(format!("{name}: checkpoint {them}, this learner {ours}"));
+            }
+        };
+        field("agent", self.agent.clone(), theirs.agent.clone());
+        field(
+            "types",
+            self.n_types.to_string(),
+            theirs.n_types.to_string(),
+        );
+        field("m", self.m.to_string(), theirs.m.to_string());
+        field(
+            "exploration",
+            self.exploration.clone(),
+            theirs.exploration.clone(),
+        );
+        field("agent seed", self.seed.to_string(), theirs.seed.to_string());
+        field(
+            "real weight",
+            self.real_weight.to_string(),
+            theirs.real_weight.to_string(),
+        );
+        field(
+            "sim prior strength",
+            self.sim_prior_strength.to_string(),
+            theirs.sim_prior_strength.to_string(),
+        );
+        match diffs.is_empty() {
+            true => Ok(()),
+            false => Err(diffs.join("; ")),
+        }
+    }
+}
 
 /// What a restarted learner resumes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
-    /// [`CHECKPOINT_FORMAT`].
-    pub format: u32,
     /// The fleet it belongs to.
     pub fleet: String,
     /// The env-spec hash of the model.
     pub env_hash: u64,
+    /// The agent configuration that made `agent`; `None` for counts alone (a checkpoint
+    /// that `snakectl replay` wrote), which any agent may resume.
+    pub agent_config: Option<AgentConfig>,
     /// The last published policy version: the next one is `version + 1`.
     pub version: u64,
     /// The counts and ledgers.
@@ -33,75 +112,112 @@ pub struct Checkpoint {
     pub agent: Option<AnyLearner>,
 }
 
+/// Why one checkpoint file could not be used.
+#[derive(Debug)]
+enum Unusable {
+    /// Another format: refused, no fallback.
+    Foreign(String),
+    /// Damaged or inconsistent: the previous generation is tried.
+    Damaged(String),
+}
+
+/// The previous generation of the checkpoint at `path`: `<path>.prev`.
+pub fn previous_generation(path: &Path) -> PathBuf {
+    let mut p = path.as_os_str().to_owned();
+    p.push(".prev");
+    PathBuf::from(p)
+}
+
 impl Checkpoint {
-    /// Writes the checkpoint atomically to `path`.
+    /// Writes the checkpoint atomically to `path`; what was there becomes
+    /// [`previous_generation`].
     pub fn save(&self, path: &Path) -> anyhow::Result<()> {
-        let bytes = postcard::to_allocvec(self)?;
-        // A temp file beside `path`, fsynced, renamed over it, the directory fsynced.
+        let body = postcard::to_allocvec(self)?;
+        let mut bytes = Vec::with_capacity(HEADER + body.len());
+        bytes.extend_from_slice(MAGIC);
+        bytes.extend_from_slice(&CHECKPOINT_FORMAT.to_le_bytes());
+        bytes.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
+        bytes.extend_from_slice(&body);
         let mut f = AtomicWriteFile::open(path)?;
         f.write_all(&bytes)?;
+        match fs::rename(path, previous_generation(path)) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e.into()),
+        }
+        // The commit renames the new file into place and fsyncs the directory (both renames).
         f.commit()?;
         Ok(())
     }
 
-    /// Reads a checkpoint, or `None` when there is no file at `path`.
-    pub fn load(path: &Path) -> anyhow::Result<Option<Checkpoint>> {
-        let bytes = match fs::read(path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(e.into()),
+    /// Reads the checkpoint at `path` for a learner of `spec`, falling back to the previous
+    /// generation when the newest is missing or damaged; `None` when there is neither.
+    pub fn load(path: &Path, spec: RamSpec) -> anyhow::Result<Option<Checkpoint>> {
+        let prev = previous_generation(path);
+        let newest = match read(path, spec) {
+            Ok(Some(c)) => return Ok(Some(c)),
+            Err(Unusable::Foreign(why)) => anyhow::bail!("{why}"),
+            Ok(None) => None,
+            Err(Unusable::Damaged(why)) => Some(why),
         };
-        // The format is the first field: read it alone, so a checkpoint of another layout
-        // is named as such instead of failing to decode.
-        let unreadable = |e| anyhow::anyhow!("checkpoint {} unreadable: {e}", path.display());
-        let (format, _) = postcard::take_from_bytes::<u32>(&bytes).map_err(unreadable)?;
-        anyhow::ensure!(
-            format == CHECKPOINT_FORMAT,
-            "checkpoint {} has format {format}, this learner reads {CHECKPOINT_FORMAT}",
-            path.display(),
-        );
-        Ok(Some(postcard::from_bytes(&bytes).map_err(unreadable)?))
+        match (read(&prev, spec), newest) {
+            (Ok(None), None) => Ok(None),
+            (Ok(Some(c)), why) => {
+                tracing::error!(
+                    "{}; resuming from the previous generation {} (version {})",
+                    why.unwrap_or_else(|| format!("checkpoint {} missing", path.display())),
+                    prev.display(),
+                    c.version
+                );
+                Ok(Some(c))
+            }
+            (Ok(None), Some(why)) => {
+                anyhow::bail!(
+                    "{why}, and there is no previous generation {}",
+                    prev.display()
+                )
+            }
+            (Err(Unusable::Foreign(p) | Unusable::Damaged(p)), why) => anyhow::bail!(
+                "{}, and the previous generation is unusable too: {p}",
+                why.unwrap_or_else(|| format!("checkpoint {} missing", path.display()))
+            ),
+        }
     }
+}
+
+/// Reads one checkpoint file: `Ok(None)` if there is none.
+fn read(path: &Path, spec: RamSpec) -> Result<Option<Checkpoint>, Unusable> {
+    let damaged = |why: String| Unusable::Damaged(format!("checkpoint {} {why}", path.display()));
+    let bytes = match fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(damaged(format!("cannot be read: {e}"))),
+    };
+    if bytes.len() < HEADER || &bytes[..4] != MAGIC {
+        return Err(damaged(
+            "is not a learner checkpoint (no SNKC header)".into(),
+        ));
+    }
+    let word = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    let format = word(4);
+    if format != CHECKPOINT_FORMAT {
+        return Err(Unusable::Foreign(format!(
+            "checkpoint {} has format {format}, this learner reads {CHECKPOINT_FORMAT}: start \
+             from a fresh --checkpoint path (or the learner version that wrote it)",
+            path.display()
+        )));
+    }
+    let body = &bytes[HEADER..];
+    if crc32fast::hash(body) != word(8) {
+        return Err(damaged("is damaged (CRC mismatch)".into()));
+    }
+    let c: Checkpoint =
+        postcard::from_bytes(body).map_err(|e| damaged(format!("does not decode: {e}")))?;
+    c.ingest
+        .check(spec)
+        .map_err(|e| damaged(format!("is inconsistent: {e}")))?;
+    Ok(Some(c))
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use agents::model::RamSpec;
-
-    #[test]
-    fn save_then_load_round_trips_and_leaves_no_temp() {
-        let dir = std::env::temp_dir().join(format!("ckpt-test-{}", std::process::id()));
-        fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("learner.ckpt");
-        assert!(Checkpoint::load(&path).unwrap().is_none());
-        let c = Checkpoint {
-            format: CHECKPOINT_FORMAT,
-            fleet: "f".into(),
-            env_hash: 3,
-            version: 17,
-            ingest: IngestState::new(RamSpec {
-                n_states: 2,
-                n_actions: 2,
-                n_outcomes: 2,
-            }),
-            agent: None,
-        };
-        c.save(&path).unwrap();
-        c.save(&path).unwrap();
-        assert_eq!(Checkpoint::load(&path).unwrap(), Some(c));
-        assert!(!path.with_extension("tmp").exists());
-        fs::write(&path, b"junk").unwrap();
-        assert!(Checkpoint::load(&path).is_err());
-        // An older layout is named by its format, even though the rest no longer decodes.
-        let mut old = postcard::to_allocvec(&(CHECKPOINT_FORMAT - 1)).unwrap();
-        old.extend_from_slice(b"an older layout");
-        fs::write(&path, old).unwrap();
-        let err = Checkpoint::load(&path).unwrap_err().to_string();
-        assert!(
-            err.contains(&format!("has format {}", CHECKPOINT_FORMAT - 1)),
-            "{err}"
-        );
-        fs::remove_dir_all(&dir).unwrap();
-    }
-}
+mod tests;

@@ -52,14 +52,16 @@ impl Rig {
     /// The learner process (resuming from `checkpoint` if given), connected to this rig;
     /// its stdout goes to `<dir>/<name>.out`, its stderr to `<dir>/<name>.log`.
     fn spawn_learner(&self, name: &str, checkpoint: Option<&Path>) -> ChildProc {
-        self.spawn_learner_with(name, checkpoint, &[])
+        self.spawn_learner_with(name, checkpoint, &[], &[])
     }
 
-    /// [`Rig::spawn_learner`] with `env` added to the learner's environment.
+    /// [`Rig::spawn_learner`] with `extra` arguments, and `env` added to the learner's
+    /// environment.
     fn spawn_learner_with(
         &self,
         name: &str,
         checkpoint: Option<&Path>,
+        extra: &[&str],
         env: &[(&str, &str)],
     ) -> ChildProc {
         let mut args = ZenohArgs::client_of(&self.fleet, &self.endpoint).to_cli();
@@ -78,6 +80,7 @@ impl Rig {
             args.push("--checkpoint".to_owned());
             args.push(c.display().to_string());
         }
+        args.extend(extra.iter().map(|a| a.to_string()));
         let exe = Path::new(env!("CARGO_BIN_EXE_learner"));
         ChildProc::spawn_with_env(name, exe, &args, env, &self.dir).unwrap()
     }
@@ -276,6 +279,35 @@ async fn a_restarted_learner_resumes_versions_counts_and_dedup() {
     assert_eq!(s2["per_worker"]["t0"], 1200);
 }
 
+#[tokio::test(flavor = "multi_thread")]
+async fn a_checkpoint_of_another_agent_configuration_is_refused_by_name() {
+    let rig = Rig::new("agent-config").await;
+    let ckpt = rig.dir.join("learner.ckpt");
+    let made = rig.spawn_learner("made", Some(&ckpt));
+    rig.wait_alive().await;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !ckpt.exists() {
+        assert!(Instant::now() < deadline, "no checkpoint written");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    stop(made);
+    let mut other = rig.spawn_learner_with("other", Some(&ckpt), &["--agent", "rmax"], &[]);
+    let status = other
+        .wait_or_kill(Duration::from_secs(15))
+        .expect("the learner neither refused nor stopped");
+    let log = std::fs::read_to_string(rig.dir.join("other.log")).unwrap();
+    assert!(!status.success(), "it resumed: {log}");
+    assert!(
+        log.contains("another agent configuration")
+            && log.contains("agent: checkpoint sc_rmax_auto, this learner rmax"),
+        "{log}"
+    );
+    // The same flags resume it.
+    let again = rig.spawn_learner("again", Some(&ckpt));
+    rig.wait_alive().await;
+    stop(again);
+}
+
 /// Reads the JSON policy and stats the way a client in another language would: the zenoh
 /// API, the documented key strings and a JSON parser, nothing from this workspace.
 async fn read_json_policy_plain(
@@ -332,7 +364,7 @@ async fn a_plain_zenoh_client_reads_the_json_policy_and_stats() {
 async fn a_planner_panic_ends_the_learner_within_a_second_and_its_liveliness_with_it() {
     let rig = Rig::new("panic").await;
     let switch = [("SNAKE_FAULT_SWITCHES", "planner_panic")];
-    let mut learner = rig.spawn_learner_with("learner", None, &switch);
+    let mut learner = rig.spawn_learner_with("learner", None, &[], &switch);
     rig.wait_alive().await;
     // The first batch makes the ingest thread ask for a policy within 50 ms; the armed
     // planner panics on that request.

@@ -36,29 +36,44 @@ impl CountTable {
     /// Rebuilds a table from its flat `S x A x H` vector and its moments, checking the
     /// vector's length and values.
     pub fn from_parts(spec: RamSpec, n: Vec<f64>, moments: MomentTable) -> Result<Self, RamError> {
-        let want = spec.n_states * spec.n_actions * spec.n_outcomes;
-        if n.len() != want {
-            return Err(RamError::ShapeMismatch {
-                expected: spec.shape(),
-                got: format!("{} entries", n.len()),
-            });
-        }
-        if let Some(&v) = n.iter().find(|v| !v.is_finite()) {
-            return Err(RamError::NotFinite {
-                what: "count",
-                value: v,
-            });
-        }
-        if let Some(&v) = n.iter().find(|&&v| v < 0.0) {
-            return Err(RamError::NegativeWeight(v));
-        }
         let total = n.iter().sum();
-        Ok(CountTable {
+        let table = CountTable {
             spec,
             n,
             total,
             moments,
-        })
+        };
+        table.check()?;
+        Ok(table)
+    }
+
+    /// Checks a table read from elsewhere (a checkpoint): `S x A x H` counts, each finite
+    /// and non-negative, whose sum is the stored total, and moments of `S x A` finite
+    /// entries.
+    pub fn check(&self) -> Result<(), RamError> {
+        let spec = self.spec;
+        let want = spec.n_states * spec.n_actions * spec.n_outcomes;
+        if self.n.len() != want || !self.moments.has_shape(spec) {
+            return Err(RamError::ShapeMismatch {
+                expected: spec.shape(),
+                got: format!("{} count entries", self.n.len()),
+            });
+        }
+        let not_finite = |what, value: f64| Err(RamError::NotFinite { what, value });
+        if let Some(&v) = self.n.iter().find(|v| !v.is_finite()) {
+            return not_finite("count", v);
+        }
+        if let Some(&v) = self.n.iter().find(|&&v| v < 0.0) {
+            return Err(RamError::NegativeWeight(v));
+        }
+        let sum: f64 = self.n.iter().sum();
+        if (sum - self.total).abs() > 1e-9 * sum.max(1.0) {
+            return not_finite("count total (disagrees with the counts)", self.total);
+        }
+        if let Some(v) = self.moments.first_not_finite() {
+            return not_finite("displacement moment", v);
+        }
+        Ok(())
     }
 
     /// A table from counts alone (no displacements).
@@ -192,6 +207,49 @@ pub fn check_weight(weight: f64) -> Result<(), RamError> {
 mod tests {
     use super::*;
     use crate::model::Displacement;
+
+    #[test]
+    fn a_table_read_from_elsewhere_is_checked() {
+        let spec = RamSpec {
+            n_states: 2,
+            n_actions: 1,
+            n_outcomes: 2,
+        };
+        let good = CountTable::from_vec(spec, vec![1.0, 2.0, 0.0, 3.0]).unwrap();
+        assert!(good.check().is_ok());
+        let broken = [
+            CountTable {
+                total: 7.0,
+                ..good.clone()
+            },
+            CountTable {
+                n: vec![1.0, 2.0, 0.0],
+                ..good.clone()
+            },
+            CountTable {
+                n: vec![1.0, f64::NAN, 0.0, 3.0],
+                ..good.clone()
+            },
+            CountTable {
+                moments: MomentTable::new(RamSpec {
+                    n_states: 3,
+                    ..spec
+                }),
+                ..good.clone()
+            },
+        ];
+        for t in broken {
+            assert!(t.check().is_err(), "{t:?}");
+        }
+        let mut moments = MomentTable::new(spec);
+        let infinite = crate::model::Moments {
+            weight: f64::INFINITY,
+            ..Default::default()
+        };
+        moments.add_to(0, 0, &infinite, 1.0);
+        let t = CountTable { moments, ..good };
+        assert!(t.check().is_err());
+    }
 
     #[test]
     fn folding_sums_each_sites_states_per_frame_and_keeps_a_per_state_table() {

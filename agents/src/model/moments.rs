@@ -97,6 +97,19 @@ pub struct MomentTable {
 }
 
 impl MomentTable {
+    /// Whether it has one entry per `(s, a)` of `spec`.
+    pub fn has_shape(&self, spec: RamSpec) -> bool {
+        self.n_actions == spec.n_actions && self.m.len() == spec.n_states * spec.n_actions
+    }
+
+    /// The first entry that is not finite, if any.
+    pub fn first_not_finite(&self) -> Option<f64> {
+        self.m
+            .iter()
+            .flat_map(|m| std::iter::once(m.weight).chain(m.sum).chain(m.outer))
+            .find(|v| !v.is_finite())
+    }
+
     /// An all-zero table for `spec`.
     pub fn new(spec: RamSpec) -> Self {
         MomentTable {

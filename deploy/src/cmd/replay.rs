@@ -15,7 +15,7 @@ use agents::envs::EnvArgs;
 use anyhow::Context;
 use keyexprs::runtime::ZenohArgs;
 use keyexprs::{decode, Ack, FleetKeys, Policy, RejectCounts, Role, TransitionBatch, WireMessage};
-use learner::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
+use learner::checkpoint::Checkpoint;
 use learner::{IngestConfig, Ingestor};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
@@ -164,9 +164,9 @@ fn write_checkpoint(
         path.display()
     );
     Checkpoint {
-        format: CHECKPOINT_FORMAT,
         fleet: s.fleet.clone(),
         env_hash,
+        agent_config: None,
         version: s.last_policy_version,
         ingest: ing.state().clone(),
         agent: None,

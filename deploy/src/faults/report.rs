@@ -110,8 +110,9 @@ impl FaultReport {
             + u64::from(!learner_clean);
         self.bridge_runs = cluster.runs(ROBOT);
         self.real_from_journal = lock(obs).real_from_journal;
-        let fin =
-            Checkpoint::load(&cluster.checkpoint())?.context("the learner left no checkpoint")?;
+        let spec = *super::cluster::env().spec()?.ram.spec();
+        let fin = Checkpoint::load(&cluster.checkpoint(), spec)?
+            .context("the learner left no checkpoint")?;
         let final_per_worker = tally(self, &fin, &obs_now(obs));
         compare_with_reference(self, &fin, obs);
         self.real_on_disk = read_journal(obs, &cluster.journal())?;

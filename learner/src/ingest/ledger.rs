@@ -71,6 +71,24 @@ impl RunLedger {
         }
     }
 
+    /// Checks a ledger read from a checkpoint: every out-of-order number lies past the
+    /// settled mark and within [`MAX_AHEAD`] of it, and the mark is not `u64::MAX`.
+    pub fn check(&self) -> Result<(), String> {
+        if self.next_seq == u64::MAX {
+            return Err("a run's settled mark is u64::MAX".into());
+        }
+        match (self.ahead.first(), self.ahead.last()) {
+            (Some(&lo), Some(&hi)) if lo <= self.next_seq || hi - self.next_seq > MAX_AHEAD => {
+                Err(format!(
+                    "a run's out-of-order numbers {lo}..={hi} do not lie within {MAX_AHEAD} past its \
+                     settled mark {}",
+                    self.next_seq
+                ))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// The highest sequence number below which everything is settled, if any.
     pub fn highest_contiguous(&self) -> Option<u64> {
         self.next_seq.checked_sub(1)

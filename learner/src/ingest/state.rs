@@ -73,6 +73,34 @@ impl IngestState {
         }
     }
 
+    /// Checks a state read from a checkpoint against the learner's `spec`: both tables of
+    /// that shape with finite, non-negative counts, every ledger within its bounds, and the
+    /// ledgers' transitions adding up to the folded ones. Says what is wrong.
+    pub fn check(&self, spec: RamSpec) -> Result<(), String> {
+        for (name, table) in [("sim", &self.sim), ("real", &self.real)] {
+            spec.check_same(table.spec())
+                .and_then(|()| table.check())
+                .map_err(|e| format!("the {name} count table: {e}"))?;
+        }
+        let mut in_ledgers = 0u64;
+        for book in self.workers.values() {
+            for ledger in book.runs.values() {
+                ledger.check()?;
+                in_ledgers = in_ledgers
+                    .checked_add(ledger.transitions())
+                    .ok_or("the ledgers' transitions overflow")?;
+            }
+        }
+        let folded = self.sim_transitions.checked_add(self.real_transitions);
+        if folded != Some(in_ledgers) {
+            return Err(format!(
+                "the ledgers hold {in_ledgers} transitions, the counters {} sim + {} real",
+                self.sim_transitions, self.real_transitions
+            ));
+        }
+        Ok(())
+    }
+
     /// The acknowledgements due since the last call (one per worker with new batches).
     pub(super) fn take_acks(&mut self, fleet: &str) -> Vec<Ack> {
         self.workers

@@ -6,7 +6,7 @@ use super::args::LearnerArgs;
 use super::queue::{IngestQueue, INGEST_QUEUE_BYTES};
 use super::run::LearnerSummary;
 use super::shared::Shared;
-use crate::checkpoint::{Checkpoint, CHECKPOINT_FORMAT};
+use crate::checkpoint::{AgentConfig, Checkpoint};
 use crate::curve::Curve;
 use crate::ingest::Ingestor;
 use crate::policy_maker::PolicyRequest;
@@ -53,6 +53,8 @@ pub(super) struct IngestLoop {
     pub(super) args: LearnerArgs,
     pub(super) started: Instant,
     pub(super) env_hash: u64,
+    /// What the checkpoint records of the agent's configuration.
+    pub(super) agent_config: AgentConfig,
     /// `(batches, version)` at the last checkpoint.
     pub(super) saved: (u64, u64),
     /// The learning-curve writer (`--curve`).
@@ -167,9 +169,9 @@ impl IngestLoop {
             let mark = (self.ingestor.state().batches, version);
             if mark != self.saved {
                 let written = Checkpoint {
-                    format: CHECKPOINT_FORMAT,
                     fleet: self.args.zenoh.fleet.clone(),
                     env_hash: self.env_hash,
+                    agent_config: Some(self.agent_config.clone()),
                     version,
                     ingest: self.ingestor.state().clone(),
                     agent,

@@ -5,7 +5,7 @@ use super::args::LearnerArgs;
 use super::ingest_loop::{self, IngestLoop};
 use super::serving;
 use super::shared::Shared;
-use crate::checkpoint::Checkpoint;
+use crate::checkpoint::{AgentConfig, Checkpoint};
 use crate::curve::Curve;
 use crate::ingest::{IngestConfig, Ingestor};
 use crate::policy_maker::{PolicyMaker, PolicyRequest};
@@ -16,6 +16,7 @@ use keyexprs::runtime::wait_for_stop;
 use keyexprs::{FleetKeys, RejectCounts, Role, WorkerLag};
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
@@ -90,22 +91,46 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         }
         _ => params,
     };
+    let agent_config = AgentConfig {
+        agent: args.agent.name().to_owned(),
+        n_types: params.n_types,
+        m: params.m,
+        exploration: args.exploration.to_string(),
+        seed: args.agent_seed,
+        real_weight: args.real_weight,
+        sim_prior_strength: args.sim_prior_strength,
+    };
     let resumed = match &args.checkpoint {
-        Some(p) => Checkpoint::load(p)?,
+        Some(p) => Checkpoint::load(p, *spec.ram.spec())?,
         None => None,
     };
     let (ingestor, last_version, agent) = match resumed {
         Some(c) => {
+            let path = args
+                .checkpoint
+                .as_deref()
+                .unwrap_or(Path::new(""))
+                .display();
             anyhow::ensure!(
                 c.fleet == cfg.fleet && c.env_hash == env_hash,
-                "checkpoint is of fleet {:?} env hash {:#x}, this learner runs fleet {:?} env hash {env_hash:#x}",
+                "checkpoint {path} is of fleet {:?} env hash {:#x}, this learner runs fleet {:?} \
+                 env hash {env_hash:#x}: give the checkpoint's fleet and environment, or a fresh \
+                 --checkpoint path",
                 c.fleet,
                 c.env_hash,
                 cfg.fleet
             );
+            if let Some(theirs) = &c.agent_config {
+                agent_config.admits(theirs).map_err(|diffs| {
+                    anyhow::anyhow!(
+                        "checkpoint {path} was made by another agent configuration ({diffs}): \
+                         give its flags, or a fresh --checkpoint path"
+                    )
+                })?;
+            }
             let agent = match c.agent {
-                Some(a) if agents::learners::Learner::name(&a) == args.agent.name() => a,
-                _ => new_agent(&args, &spec, &params)?,
+                Some(a) => a,
+                None => new_agent(&args, &spec, &params)?,
             };
             tracing::info!(
                 version = c.version,
@@ -155,6 +180,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         args: args.clone(),
         started,
         env_hash,
+        agent_config,
         saved: (u64::MAX, u64::MAX),
         curve,
         checkpointed_at: None,
