@@ -286,9 +286,9 @@ impl Bridge {
         self.probe.as_ref()
     }
 
-    /// Runs until SIGINT, SIGTERM or `duration` (seconds), then [`Bridge::shutdown`]. If
-    /// the control or the courier thread ends before that (an error such as the journal's
-    /// ENOSPC, or a panic), the loop has already vented: the bridge shuts down and the
+    /// Runs until SIGINT, SIGTERM or `duration` (seconds), then [`Bridge::shutdown`]. If a
+    /// bridge thread ends before that (an error such as the journal's ENOSPC, or a panic;
+    /// its guard, in the supervision module), the loop has already vented: the bridge shuts down and the
     /// error names the thread, so that the process exits non-zero.
     pub async fn run(self, duration: Option<f64>) -> anyhow::Result<BridgeSummary> {
         systemd::ready();

@@ -1,9 +1,10 @@
-//! No thread dies alone behind a live process. The control thread and the courier thread
-//! each hold a [`ThreadGuard`]; when either ends, by returning, by an error (the journal's
-//! ENOSPC) or by a panic, its guard asks the loop to stop (it vents) and tells the
-//! [`ThreadWatch`]. [`crate::Bridge::run`] waits on the watch beside the stop signals, so a
-//! thread that ends before a stop was asked for shuts the bridge down and makes the process
-//! exit non-zero, for systemd to restart it.
+//! No thread dies alone behind a live process. The control thread, the courier thread, the
+//! e-stop file thread, the signal task and the policy re-query task each hold a
+//! [`ThreadGuard`]. When one ends, by returning, by an error (the journal's ENOSPC) or by a
+//! panic, its guard asks the loop to stop (it vents) and tells the [`ThreadWatch`].
+//! [`crate::Bridge::run`] waits on the watch beside the stop signals, so a thread that ends
+//! before a stop was asked for shuts the bridge down and makes the process exit non-zero,
+//! for systemd to restart it.
 
 use crate::inputs::Inputs;
 use std::sync::{Arc, Mutex};
