@@ -70,21 +70,23 @@ async fn estop_vents_within_one_period() {
         } else {
             std::fs::write(&estop_file, b"").unwrap();
         }
-        wait_for("the valves to vent", Duration::from_secs(1), || {
-            probe.vented_since().is_some()
-        })
-        .await;
-        let latency = probe
-            .vented_since()
-            .unwrap()
-            .saturating_duration_since(sent);
-        let state = bridge.status().safety.state;
         let want = if round % 2 == 0 {
             SafetyState::EstopRemote
         } else {
             SafetyState::EstopLocal
         };
-        assert_eq!(state, want);
+        // The loop vents first and publishes its state right after: wait for both, then
+        // take the latency from the pin record.
+        wait_for(
+            "the valves to vent in the e-stop state",
+            Duration::from_secs(1),
+            || probe.vented_since().is_some() && bridge.status().safety.state == want,
+        )
+        .await;
+        let latency = probe
+            .vented_since()
+            .unwrap()
+            .saturating_duration_since(sent);
         latencies.push(latency);
         println!(
             "e-stop via {}: vented after {latency:?}",
