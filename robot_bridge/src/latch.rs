@@ -5,10 +5,11 @@
 //! on the robot) removes it. A latch file that cannot be read still counts as set: in doubt,
 //! the robot stays vented.
 
+use crate::durable::{parent_dir, remove_durably};
 use atomic_write_file::AtomicWriteFile;
 use keyexprs::unix_ms;
 use serde::{Deserialize, Serialize};
-use std::fs::{self, File};
+use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -67,7 +68,7 @@ impl EStopLatch {
     /// Sets it durably: the record is written to a temp file, fsynced, renamed over the
     /// latch, and the directory fsynced.
     pub fn set(&self, record: &LatchRecord) -> std::io::Result<()> {
-        fs::create_dir_all(self.dir())?;
+        fs::create_dir_all(parent_dir(&self.path))?;
         let mut f = AtomicWriteFile::open(&self.path)?;
         f.write_all(&serde_json::to_vec(record)?)?;
         f.commit()
@@ -75,18 +76,7 @@ impl EStopLatch {
 
     /// Clears it durably (the file removed, the directory fsynced).
     pub fn clear(&self) -> std::io::Result<()> {
-        match fs::remove_file(&self.path) {
-            Ok(()) => File::open(self.dir())?.sync_all(),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-            Err(e) => Err(e),
-        }
-    }
-
-    fn dir(&self) -> &Path {
-        match self.path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p,
-            _ => Path::new("."),
-        }
+        remove_durably(&self.path)
     }
 }
 

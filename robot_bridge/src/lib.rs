@@ -22,6 +22,7 @@ pub mod cli;
 pub mod config;
 pub mod control;
 mod courier;
+mod durable;
 pub mod hardware;
 pub mod inputs;
 pub mod jitter;

@@ -30,6 +30,7 @@
 //! **Exactly once.** Recovered batches are resent with their original `(run id, seq)`, so
 //! the learner's per-run de-duplication counts each once however often it is resent.
 
+use crate::durable::sync_dir;
 use keyexprs::Ack;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::fs::{self, File, OpenOptions};
@@ -135,10 +136,6 @@ pub struct Journal {
 
 fn segment_path(dir: &Path, id: u64) -> PathBuf {
     dir.join(format!("{id:016x}.seg"))
-}
-
-fn sync_dir(dir: &Path) -> std::io::Result<()> {
-    File::open(dir)?.sync_all()
 }
 
 impl Journal {

@@ -3,9 +3,10 @@
 //! data").
 
 use super::{
-    segment_path, sync_dir, Journal, JournalError, Pending, Segment, JOURNAL_FORMAT, MAGIC,
-    MAX_PAYLOAD, QUARANTINE, RECORD_HEADER, SEGMENT_HEADER,
+    segment_path, Journal, JournalError, Pending, Segment, JOURNAL_FORMAT, MAGIC, MAX_PAYLOAD,
+    QUARANTINE, RECORD_HEADER, SEGMENT_HEADER,
 };
+use crate::durable::{remove_durably, sync_dir};
 use keyexprs::{decode, upgrade_batch, TransitionBatch};
 use std::borrow::Cow;
 use std::collections::btree_map::Entry;
@@ -30,8 +31,7 @@ impl Journal {
                 // A crash while the header was written: the segment holds nothing.
                 tracing::warn!("journal {}: removing a torn segment header", path.display());
                 self.counters.torn_bytes += data.len() as u64;
-                fs::remove_file(&path)?;
-                return sync_dir(&self.dir).map_err(Into::into);
+                return remove_durably(&path).map_err(Into::into);
             }
             Header::Foreign(why) => {
                 let to = self.quarantine(&path, None)?;
@@ -136,8 +136,7 @@ impl Journal {
             self.counters.corrupt_bytes += lost_here;
         }
         if end == SEGMENT_HEADER as usize && live == 0 {
-            fs::remove_file(&path)?;
-            return sync_dir(&self.dir).map_err(Into::into);
+            return remove_durably(&path).map_err(Into::into);
         }
         if end < data.len() {
             let f = OpenOptions::new().write(true).open(&path)?;

@@ -9,6 +9,7 @@
 //! is ignored: every record on disk is then resent, which the learner's de-duplication
 //! makes harmless.
 
+use crate::durable::remove_durably;
 use atomic_write_file::AtomicWriteFile;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -82,11 +83,7 @@ impl Watermark {
     pub(super) fn store(&self, dir: &Path) -> std::io::Result<()> {
         let path = dir.join(WATERMARK_FILE);
         if self.runs.is_empty() {
-            return match std::fs::remove_file(&path) {
-                Ok(()) => std::fs::File::open(dir)?.sync_all(),
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-                Err(e) => Err(e),
-            };
+            return remove_durably(&path);
         }
         let mut f = AtomicWriteFile::open(&path)?;
         f.write_all(&serde_json::to_vec(self)?)?;
