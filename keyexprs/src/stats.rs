@@ -19,6 +19,13 @@ pub struct RejectCounts {
     /// Batches whose source or worker id disagrees with the key they arrived on.
     #[serde(default)]
     pub key_mismatch: u64,
+    /// Batches of a new worker id past the learner's bound on worker ids of their key class.
+    #[serde(default)]
+    pub worker_cap: u64,
+    /// Batches of a worker past its bound on open runs or out-of-order batch numbers (not
+    /// acknowledged: the sender sends them again).
+    #[serde(default)]
+    pub run_cap: u64,
 }
 
 impl RejectCounts {
@@ -30,6 +37,8 @@ impl RejectCounts {
             + self.wrong_fleet
             + self.invalid
             + self.key_mismatch
+            + self.worker_cap
+            + self.run_cap
     }
 }
 
@@ -75,6 +84,12 @@ pub struct LearnerStats {
     pub duplicates: u64,
     /// Batches refused, by kind.
     pub rejected: RejectCounts,
+    /// Runs retired to keep a worker within its bound on open runs.
+    #[serde(default)]
+    pub retired_runs: u64,
+    /// Retired runs forgotten past a worker's bound on remembered runs.
+    #[serde(default)]
+    pub forgotten_runs: u64,
     /// Per-worker policy lag.
     pub lag: Vec<WorkerLag>,
     /// Health: seconds since the checkpoint was last known current, written or unchanged

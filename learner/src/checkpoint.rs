@@ -26,8 +26,9 @@ use std::path::{Path, PathBuf};
 /// Bumped whenever the layout below changes (2: the SC-Rmax learners carry their
 /// exploration, type evidence, bonus table and held identifications; 3: count tables carry
 /// displacement moments, SC-Rmax its sites, frames and relocation laws; 4: the rejection
-/// counters carry `key_mismatch`; 5: magic, CRC and the agent configuration).
-pub const CHECKPOINT_FORMAT: u32 = 5;
+/// counters carry `key_mismatch`; 5: magic, CRC and the agent configuration; 6: bounded
+/// worker books, with retired runs and the `worker_cap` and `run_cap` counters).
+pub const CHECKPOINT_FORMAT: u32 = 6;
 /// The first bytes of a checkpoint file.
 const MAGIC: &[u8; 4] = b"SNKC";
 /// Magic, format and CRC.

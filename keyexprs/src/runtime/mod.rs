@@ -19,7 +19,7 @@ mod stop;
 pub use children::{free_port, last_json_line, ChildProc};
 pub use fault_switch::fault_armed;
 pub use latest::{fetch_latest_policy, newest_policy};
-pub use logging::init_logging;
+pub use logging::{init_logging, LogBudget};
 pub use panic::{exit_on_panic, EXIT_PANIC};
 pub use presence::LearnerPresence;
 pub use sender::{BatchSender, HeldBatch, ResendStore, SendError, SenderConfig, SenderCounters};

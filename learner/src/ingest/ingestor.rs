@@ -1,9 +1,10 @@
 //! The per-batch path: decode, check (the header, the key it arrived on, the sequence
 //! arithmetic), de-duplicate against the run's ledger, fold.
 
+use super::book::{BookAdmission, WorkerBook, MAX_AHEAD_PER_WORKER, MAX_OPEN_RUNS};
 use super::ledger::Admission;
 use super::reject::{check_header, check_key, check_sequence, check_transitions, Reject};
-use super::state::IngestState;
+use super::state::{max_workers, IngestState};
 use agents::model::{RamError, RamSpec};
 use keyexprs::{decode, Ack, CodecError, Source, TransitionBatch, WorkerLag};
 use serde::{Deserialize, Serialize};
@@ -39,6 +40,8 @@ pub struct Ingestor {
     cfg: IngestConfig,
     state: IngestState,
     published_version: u64,
+    /// Worker books per key class, indexed by [`Source`] (kept beside the state).
+    workers: [usize; 2],
 }
 
 impl Ingestor {
@@ -49,6 +52,7 @@ impl Ingestor {
             cfg,
             state,
             published_version: 0,
+            workers: [0; 2],
         }
     }
 
@@ -56,10 +60,12 @@ impl Ingestor {
     pub fn resume(cfg: IngestConfig, state: IngestState) -> Result<Self, RamError> {
         cfg.spec.check_same(state.sim.spec())?;
         cfg.spec.check_same(state.real.spec())?;
+        let workers = [Source::Sim, Source::Real].map(|s| state.workers_of(s));
         Ok(Ingestor {
             cfg,
             state,
             published_version: 0,
+            workers,
         })
     }
 
@@ -91,22 +97,35 @@ impl Ingestor {
         check_header(&batch, &self.cfg)?;
         check_key(&batch, key)?;
         check_sequence(&batch)?;
-        let ledger = self
-            .state
-            .workers
-            .get(batch.worker_id.as_ref())
-            .and_then(|w| w.runs.get(&batch.run_id));
-        match ledger.map_or(Admission::New, |l| l.admit(batch.seq, batch.low_water)) {
-            Admission::New => {}
-            Admission::Duplicate => {
+        let book = self.state.workers.get(batch.worker_id.as_ref());
+        let admission = match book {
+            Some(b) if b.source != batch.source => {
+                return Err(Reject::invalid(
+                    &batch,
+                    format!("the worker id already speaks as {}", b.source.as_str()),
+                ))
+            }
+            Some(b) => b.admit(batch.run_id, batch.seq, batch.low_water),
+            None if self.workers[batch.source as usize] >= max_workers(batch.source) => {
+                return Err(Reject::WorkerCap {
+                    worker: batch.worker_id.to_string(),
+                    class: batch.source.as_str(),
+                    max: max_workers(batch.source),
+                })
+            }
+            None => WorkerBook::new(batch.source).admit(batch.run_id, batch.seq, batch.low_water),
+        };
+        match admission {
+            BookAdmission::Ledger(Admission::New) => {}
+            BookAdmission::Ledger(Admission::Duplicate) => {
                 // The sender resends because it missed an ack: send it again.
                 if let Some(book) = self.state.workers.get_mut(batch.worker_id.as_ref()) {
-                    book.ack_due = true;
+                    book.resent(batch.run_id);
                 }
                 self.state.duplicates += 1;
                 return Ok(IngestOutcome::Duplicate);
             }
-            Admission::TooFarAhead => {
+            BookAdmission::Ledger(Admission::TooFarAhead) => {
                 return Err(Reject::invalid(
                     &batch,
                     format!(
@@ -114,6 +133,15 @@ impl Ingestor {
                         batch.seq
                     ),
                 ))
+            }
+            BookAdmission::NoRoom => {
+                return Err(Reject::RunCap {
+                    worker: batch.worker_id.to_string(),
+                    reason: format!(
+                        "every one of its {MAX_OPEN_RUNS} open runs has a gap, or it holds \
+                         {MAX_AHEAD_PER_WORKER} out-of-order batches"
+                    ),
+                })
             }
         }
         // The whole batch is checked before any of it is folded.
@@ -132,16 +160,17 @@ impl Ingestor {
         self.state.batches += 1;
         let book = match self.state.workers.get_mut(batch.worker_id.as_ref()) {
             Some(b) => b,
-            None => self
-                .state
-                .workers
-                .entry(batch.worker_id.to_string())
-                .or_default(),
+            None => {
+                self.workers[batch.source as usize] += 1;
+                self.state
+                    .workers
+                    .entry(batch.worker_id.to_string())
+                    .or_insert_with(|| WorkerBook::new(batch.source))
+            }
         };
-        book.runs
-            .entry(batch.run_id)
-            .or_default()
-            .record(batch.seq, batch.low_water, n as u64);
+        let kept = book.record(batch.run_id, batch.seq, batch.low_water, n as u64);
+        self.state.retired_runs += kept.retired;
+        self.state.forgotten_runs += kept.forgotten;
         book.lag
             .add(self.published_version.saturating_sub(batch.policy_version));
         book.ack_due = true;

@@ -89,6 +89,22 @@ impl RunLedger {
         }
     }
 
+    /// Whether folding batch `seq` (admitted as new) would hold it out of order, in `ahead`,
+    /// rather than settle it.
+    pub fn would_hold_ahead(&self, seq: u64, low_water: u64) -> bool {
+        seq > self.next_seq.max(low_water)
+    }
+
+    /// Whether a batch above a missing one has been folded.
+    pub fn has_gap(&self) -> bool {
+        !self.ahead.is_empty()
+    }
+
+    /// Out-of-order batch numbers held.
+    pub fn ahead_len(&self) -> usize {
+        self.ahead.len()
+    }
+
     /// The highest sequence number below which everything is settled, if any.
     pub fn highest_contiguous(&self) -> Option<u64> {
         self.next_seq.checked_sub(1)

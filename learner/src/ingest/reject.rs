@@ -52,6 +52,25 @@ pub enum Reject {
         /// The worker it claims.
         worker: String,
     },
+    /// A new worker id while the learner holds the most it keeps of that key class.
+    #[error("batch from a new {class} worker {worker:?}: the learner already keeps {max} {class} workers")]
+    WorkerCap {
+        /// The new worker.
+        worker: String,
+        /// Its key class (`sim` or `real`).
+        class: &'static str,
+        /// The bound.
+        max: usize,
+    },
+    /// A batch that would take the worker past its bound on open runs or out-of-order
+    /// numbers; it is not acknowledged, so the sender sends it again later.
+    #[error("batch from {worker:?} not taken yet: {reason}")]
+    RunCap {
+        /// The sender.
+        worker: String,
+        /// Which bound.
+        reason: String,
+    },
 }
 
 impl Reject {
@@ -64,6 +83,8 @@ impl Reject {
             Reject::WrongFleet { .. } => r.wrong_fleet += 1,
             Reject::Invalid { .. } => r.invalid += 1,
             Reject::KeyMismatch { .. } => r.key_mismatch += 1,
+            Reject::WorkerCap { .. } => r.worker_cap += 1,
+            Reject::RunCap { .. } => r.run_cap += 1,
         }
     }
 

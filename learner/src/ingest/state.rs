@@ -2,39 +2,24 @@
 //! worker the de-duplication ledgers of its runs and its policy lag; and the reports drawn
 //! from the ledgers (acknowledgements, transitions per worker, lag).
 
-use super::ledger::RunLedger;
+use super::book::WorkerBook;
 use agents::model::{CountTable, RamSpec};
-use keyexprs::{Ack, RejectCounts, RunAck, WorkerLag, SCHEMA_VERSION};
+use keyexprs::{Ack, RejectCounts, Source, WorkerLag, SCHEMA_VERSION};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
-/// Per-worker bookkeeping: its runs and its policy lag.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub(super) struct WorkerBook {
-    pub(super) runs: HashMap<u64, RunLedger>,
-    pub(super) lag: LagStats,
-    pub(super) ack_due: bool,
-}
+/// Sim worker ids the learner keeps books for. The learner cannot see Zenoh principals; the
+/// router's ACL binds each principal to its own `transitions/<sim|real>/<id>` key, so the
+/// learner bounds worker ids per key class, and a flood on sim keys never crowds out a robot.
+pub const MAX_SIM_WORKERS: usize = 1024;
+/// Robot bridges (real-source worker ids) the learner keeps books for.
+pub const MAX_REAL_WORKERS: usize = 16;
 
-/// Running min / mean / max of `published version - acting version` over batches.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub(super) struct LagStats {
-    batches: u64,
-    sum: u64,
-    min: u64,
-    max: u64,
-}
-
-impl LagStats {
-    pub(super) fn add(&mut self, lag: u64) {
-        self.min = if self.batches == 0 {
-            lag
-        } else {
-            self.min.min(lag)
-        };
-        self.max = self.max.max(lag);
-        self.sum += lag;
-        self.batches += 1;
+/// The bound on worker ids speaking as `source`.
+pub(super) fn max_workers(source: Source) -> usize {
+    match source {
+        Source::Sim => MAX_SIM_WORKERS,
+        Source::Real => MAX_REAL_WORKERS,
     }
 }
 
@@ -55,6 +40,10 @@ pub struct IngestState {
     pub duplicates: u64,
     /// Rejections by kind.
     pub rejected: RejectCounts,
+    /// Runs retired (shrunk to their settled mark) to keep a worker within its open runs.
+    pub retired_runs: u64,
+    /// Retired runs forgotten past the bound a worker may hold.
+    pub forgotten_runs: u64,
     pub(super) workers: HashMap<String, WorkerBook>,
 }
 
@@ -69,6 +58,8 @@ impl IngestState {
             batches: 0,
             duplicates: 0,
             rejected: RejectCounts::default(),
+            retired_runs: 0,
+            forgotten_runs: 0,
             workers: HashMap::new(),
         }
     }
@@ -83,13 +74,20 @@ impl IngestState {
                 .map_err(|e| format!("the {name} count table: {e}"))?;
         }
         let mut in_ledgers = 0u64;
-        for book in self.workers.values() {
-            for ledger in book.runs.values() {
-                ledger.check()?;
-                in_ledgers = in_ledgers
-                    .checked_add(ledger.transitions())
-                    .ok_or("the ledgers' transitions overflow")?;
+        for source in [Source::Sim, Source::Real] {
+            let n = self.workers_of(source);
+            if n > max_workers(source) {
+                return Err(format!(
+                    "{n} {} workers, past the bound {}",
+                    source.as_str(),
+                    max_workers(source)
+                ));
             }
+        }
+        for book in self.workers.values() {
+            in_ledgers = in_ledgers
+                .checked_add(book.check()?)
+                .ok_or("the ledgers' transitions overflow")?;
         }
         let folded = self.sim_transitions.checked_add(self.real_transitions);
         if folded != Some(in_ledgers) {
@@ -101,29 +99,21 @@ impl IngestState {
         Ok(())
     }
 
+    /// Workers speaking as `source`.
+    pub(super) fn workers_of(&self, source: Source) -> usize {
+        self.workers.values().filter(|b| b.source == source).count()
+    }
+
     /// The acknowledgements due since the last call (one per worker with new batches).
     pub(super) fn take_acks(&mut self, fleet: &str) -> Vec<Ack> {
         self.workers
             .iter_mut()
             .filter(|(_, b)| b.ack_due)
-            .map(|(id, b)| {
-                b.ack_due = false;
-                Ack {
-                    schema_version: SCHEMA_VERSION,
-                    fleet: fleet.to_owned(),
-                    worker_id: id.clone(),
-                    runs: b
-                        .runs
-                        .iter()
-                        .filter_map(|(&run_id, l)| {
-                            Some(RunAck {
-                                run_id,
-                                highest_contiguous_seq: l.highest_contiguous()?,
-                                transitions: l.transitions(),
-                            })
-                        })
-                        .collect(),
-                }
+            .map(|(id, b)| Ack {
+                schema_version: SCHEMA_VERSION,
+                fleet: fleet.to_owned(),
+                worker_id: id.clone(),
+                runs: b.take_run_acks(),
             })
             .collect()
     }
@@ -133,12 +123,7 @@ impl IngestState {
         let mut out: Vec<(String, u64)> = self
             .workers
             .iter()
-            .map(|(id, b)| {
-                (
-                    id.clone(),
-                    b.runs.values().map(RunLedger::transitions).sum(),
-                )
-            })
+            .map(|(id, b)| (id.clone(), b.transitions()))
             .collect();
         out.sort();
         out

@@ -1,6 +1,6 @@
 //! The ingest core as a whole: folding, de-duplication, acknowledgements, rejections, lag.
 
-use super::{IngestConfig, IngestOutcome, Ingestor, Reject};
+use super::{IngestConfig, IngestOutcome, Ingestor, Reject, MAX_OPEN_RUNS, MAX_SIM_WORKERS};
 use agents::model::{Displacement, RamSpec, Transition};
 use keyexprs::{
     encode, BatchStamp, PackedTransitions, RejectCounts, RunAck, Source, TransitionBatch,
@@ -140,6 +140,8 @@ fn each_bad_kind_has_its_counter_and_leaves_counts_alone() {
             wrong_fleet: 1,
             invalid: 3,
             key_mismatch: 0,
+            worker_cap: 0,
+            run_cap: 0,
         }
     );
     assert_eq!(ing.state().sim.total(), 0.0);
@@ -268,4 +270,117 @@ fn the_sender_strings_in_a_rejection_are_escaped() {
     for e in [err.to_string(), err2.to_string()] {
         assert!(!e.contains('\n') && !e.contains('\u{1b}'), "{e}");
     }
+}
+
+/// Batch `seq` of the robot's run `run`, as its journal holds it: published while the whole
+/// run was held (`low_water` 0), with two transitions.
+fn journal_batch(run: u64, seq: u64) -> Vec<u8> {
+    let mut b = robot_batch(seq);
+    b.run_id = run;
+    b.low_water = 0;
+    b.transitions = PackedTransitions::from_transitions(&[t(2, 1, 1), t(3, 0, 2)]);
+    encode(&b).unwrap()
+}
+
+#[test]
+fn a_flood_of_sim_worker_ids_is_capped_and_never_crowds_out_the_robot() {
+    let mut ing = ingestor();
+    let flood = MAX_SIM_WORKERS + 10;
+    for i in 0..flood {
+        let mut b = batch(0, &[t(0, 0, 0)]);
+        let id = format!("flood{i}");
+        b.worker_id = Cow::Owned(id.clone());
+        let out = ing.ingest(
+            &format!("snake/f/v1/transitions/sim/{id}"),
+            &encode(&b).unwrap(),
+        );
+        assert_eq!(out.is_ok(), i < MAX_SIM_WORKERS, "worker {i}: {out:?}");
+    }
+    assert_eq!(ing.state().rejected.worker_cap, 10);
+    assert_eq!(ing.state().sim_transitions, MAX_SIM_WORKERS as u64);
+    // The robot is a class of its own: its first batch is folded.
+    assert!(ing.ingest(PI, &journal_batch(7, 0)).is_ok());
+    assert_eq!(ing.state().real_transitions, 2);
+    // A known sim worker goes on.
+    let mut next = batch(1, &[t(0, 0, 0)]);
+    next.worker_id = Cow::Borrowed("flood3");
+    assert!(ing
+        .ingest("snake/f/v1/transitions/sim/flood3", &encode(&next).unwrap())
+        .is_ok());
+    // A sim worker may not take the robot's worker id on its own class's key.
+    let mut squat = batch(0, &[t(0, 0, 0)]);
+    squat.worker_id = Cow::Borrowed("pi");
+    assert!(matches!(
+        ing.ingest("snake/f/v1/transitions/sim/pi", &encode(&squat).unwrap()),
+        Err(Reject::Invalid { .. })
+    ));
+}
+
+#[test]
+fn a_robot_resending_many_runs_to_a_learner_that_lost_its_checkpoint_loses_nothing() {
+    // A journal of three times as many runs as a worker keeps open, five batches each.
+    let runs: Vec<u64> = (0..3 * MAX_OPEN_RUNS as u64).map(|r| 1000 + r).collect();
+    let journal: Vec<(u64, u64)> = runs
+        .iter()
+        .flat_map(|&r| (0..5).map(move |s| (r, s)))
+        .collect();
+    let total = 2 * journal.len() as u64;
+
+    // Resent in journal order, as the bridge does: every batch folds, none is refused.
+    let mut ing = ingestor();
+    for &(run, seq) in &journal {
+        assert!(matches!(
+            ing.ingest(PI, &journal_batch(run, seq)),
+            Ok(IngestOutcome::Folded { .. })
+        ));
+    }
+    assert_eq!(ing.state().real_transitions, total);
+    assert_eq!(ing.state().rejected.total(), 0);
+    assert!(ing.state().retired_runs > 0);
+    // Every run is acknowledged in full, so the journal frees it, even the retired ones...
+    let acks = ing.take_acks();
+    for &run in &runs {
+        let a = acks[0]
+            .runs
+            .iter()
+            .find(|a| a.run_id == run)
+            .expect("acked");
+        assert_eq!((a.highest_contiguous_seq, a.transitions), (4, 10));
+    }
+    // ...and a second resend (the acks were lost) is all duplicates.
+    for &(run, seq) in &journal {
+        assert_eq!(
+            ing.ingest(PI, &journal_batch(run, seq)),
+            Ok(IngestOutcome::Duplicate)
+        );
+    }
+    assert_eq!(ing.state().real_transitions, total);
+
+    // Resent out of order: what is refused for want of room comes again and gets in, so
+    // after a few rounds every batch is folded exactly once.
+    let mut ing = ingestor();
+    let mut order = journal.clone();
+    let mut x = 7u64;
+    for i in (1..order.len()).rev() {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        order.swap(i, (x >> 33) as usize % (i + 1));
+    }
+    for round in 0.. {
+        assert!(round < 10, "still refused after {round} rounds");
+        let refused = order
+            .iter()
+            .filter(|&&(run, seq)| ing.ingest(PI, &journal_batch(run, seq)).is_err())
+            .count();
+        if refused == 0 {
+            break;
+        }
+    }
+    assert_eq!(ing.state().real_transitions, total);
+    assert!(
+        ing.state().rejected.run_cap > 0,
+        "the shuffle never hit the bound"
+    );
+    assert_eq!(ing.state().rejected.total(), ing.state().rejected.run_cap);
 }

@@ -13,6 +13,7 @@ use crate::policy_maker::PolicyRequest;
 use agents::learners::AnyLearner;
 use agents::model::SimToReal;
 use anyhow::Context;
+use keyexprs::runtime::LogBudget;
 use keyexprs::{encode, Ack, FleetKeys, LearnerStats, Role, WireMessage};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Sender;
@@ -41,6 +42,10 @@ pub(super) async fn subscribe(
     Ok((subscriber, queue))
 }
 
+/// Rejected batches logged per second at most: a flood of bad batches costs counters, not
+/// gigabytes of logs.
+pub(super) const REJECT_LOG_LINES_PER_S: u32 = 20;
+
 /// The ingest thread's state.
 pub(super) struct IngestLoop {
     pub(super) ingestor: Ingestor,
@@ -63,6 +68,8 @@ pub(super) struct IngestLoop {
     pub(super) checkpointed_at: Option<Instant>,
     /// Checkpoint writes that failed.
     pub(super) checkpoint_failures: u64,
+    /// Rejected batches are logged at most this many a second (each is counted anyway).
+    pub(super) reject_log: LogBudget,
 }
 
 impl IngestLoop {
@@ -136,7 +143,9 @@ impl IngestLoop {
     fn ingest(&mut self, sample: &Sample) {
         let key = sample.key_expr().as_str();
         if let Err(e) = self.ingestor.ingest(key, &sample.payload().to_bytes()) {
-            tracing::warn!("rejected a batch: {e}");
+            if self.reject_log.allow("rejected batches") {
+                tracing::warn!("rejected a batch: {e}");
+            }
         }
     }
 
@@ -230,6 +239,8 @@ impl IngestLoop {
             batches: s.batches,
             duplicates: s.duplicates,
             rejected: s.rejected,
+            retired_runs: s.retired_runs,
+            forgotten_runs: s.forgotten_runs,
             lag: self.ingestor.lag(),
             checkpoint_age_s: self.checkpointed_at.map(|t| t.elapsed().as_secs_f64()),
             checkpoint_failures: self.checkpoint_failures,

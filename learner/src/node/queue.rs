@@ -1,7 +1,8 @@
 //! The bounded queue between Zenoh's subscriber callback and the ingest thread. It holds at
-//! most [`INGEST_QUEUE_BYTES`] of payload: a callback that would overfill it waits, which
-//! holds Zenoh's receive thread and so pushes back on the senders over TCP, instead of the
-//! learner's memory growing with whatever they send.
+//! most [`INGEST_QUEUE_BYTES`], each sample charged its payload or [`MIN_SAMPLE_CHARGE`],
+//! whichever is more: a callback that would overfill it waits, which holds Zenoh's receive
+//! thread and so pushes back on the senders over TCP, instead of the learner's memory
+//! growing with whatever they send.
 
 use std::collections::VecDeque;
 use std::sync::{Condvar, Mutex, MutexGuard};
@@ -13,7 +14,17 @@ use zenoh::sample::Sample;
 /// batches.
 pub const INGEST_QUEUE_BYTES: usize = 64 << 20;
 
-/// Samples waiting for the ingest thread, bounded by their payload bytes.
+/// What a sample costs the queue at least, bytes: a sample's own allocations (its key, its
+/// headers) outweigh a tiny payload, so a flood of tiny messages is bounded in count too
+/// (at most 16 Ki samples).
+pub const MIN_SAMPLE_CHARGE: usize = 4 << 10;
+
+/// What `sample` costs the queue.
+fn charge(sample: &Sample) -> usize {
+    sample.payload().len().max(MIN_SAMPLE_CHARGE)
+}
+
+/// Samples waiting for the ingest thread, bounded by their charged bytes.
 pub(super) struct IngestQueue {
     state: Mutex<Queued>,
     changed: Condvar,
@@ -47,7 +58,7 @@ impl IngestQueue {
     /// Queues `sample`, waiting while it would not fit. Once the queue is closed it drops the
     /// sample (never acknowledged, so its sender resends it to the next learner).
     pub(super) fn push(&self, sample: Sample) {
-        let len = sample.payload().len();
+        let len = charge(&sample);
         let mut q = self.lock();
         while !q.closed && q.bytes > 0 && q.bytes + len > self.budget {
             q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
@@ -71,7 +82,7 @@ impl IngestQueue {
                 .0;
         }
         let sample = q.samples.pop_front()?;
-        q.bytes -= sample.payload().len();
+        q.bytes -= charge(&sample);
         self.changed.notify_all();
         Some(sample)
     }
@@ -108,20 +119,44 @@ mod tests {
 
     #[test]
     fn a_full_queue_holds_the_sender_until_the_ingest_thread_takes_one() {
-        let (q, pusher) = full(100, 60, 60);
+        let k = MIN_SAMPLE_CHARGE;
+        let (q, pusher) = full(10 * k, 6 * k, 6 * k);
         assert!(
             !pusher.is_finished(),
             "the second sample would overfill the queue"
         );
-        assert_eq!(q.lock().bytes, 60);
-        assert_eq!(q.pop(Duration::ZERO).map(|s| s.payload().len()), Some(60));
+        assert_eq!(q.lock().bytes, 6 * k);
+        assert_eq!(
+            q.pop(Duration::ZERO).map(|s| s.payload().len()),
+            Some(6 * k)
+        );
         pusher.join().unwrap();
-        assert_eq!(q.lock().bytes, 60);
+        assert_eq!(q.lock().bytes, 6 * k);
         assert!(q.pop(Duration::ZERO).is_some());
         assert!(q.pop(Duration::from_millis(10)).is_none());
         // A sample larger than the whole budget still fits an empty queue.
-        q.push(sample(500));
-        assert_eq!(q.lock().bytes, 500);
+        q.push(sample(50 * k));
+        assert_eq!(q.lock().bytes, 50 * k);
+    }
+
+    #[test]
+    fn tiny_samples_are_charged_the_minimum_so_their_count_is_bounded() {
+        let k = MIN_SAMPLE_CHARGE;
+        let (q, pusher) = full(2 * k, 1, 1);
+        pusher.join().unwrap();
+        assert_eq!(q.lock().bytes, 2 * k);
+        let third = {
+            let q = q.clone();
+            std::thread::spawn(move || q.push(sample(1)))
+        };
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(
+            !third.is_finished(),
+            "a third one-byte sample overfills a queue of two charges"
+        );
+        q.pop(Duration::ZERO);
+        third.join().unwrap();
+        assert_eq!(q.lock().samples.len(), 2);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! open the session, wire the threads, wait for the stop, shut down in order.
 
 use super::args::LearnerArgs;
-use super::ingest_loop::{self, IngestLoop};
+use super::ingest_loop::{self, IngestLoop, REJECT_LOG_LINES_PER_S};
 use super::serving;
 use super::shared::Shared;
 use crate::checkpoint::{AgentConfig, Checkpoint};
@@ -12,7 +12,7 @@ use crate::policy_maker::{PolicyMaker, PolicyRequest};
 use agents::learners::{default_known_threshold, AnyLearner, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use anyhow::Context;
-use keyexprs::runtime::wait_for_stop;
+use keyexprs::runtime::{wait_for_stop, LogBudget};
 use keyexprs::{FleetKeys, RejectCounts, Role, WorkerLag};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -185,6 +185,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         curve,
         checkpointed_at: None,
         checkpoint_failures: 0,
+        reject_log: LogBudget::new(REJECT_LOG_LINES_PER_S),
     };
     let ingesting = {
         let stop = stop.clone();

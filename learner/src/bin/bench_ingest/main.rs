@@ -9,12 +9,16 @@
 //!    transitions and on snake-shaped ones that carry relocations;
 //! 2. `soak`: the real learner node in a child process (this binary re-run as `learner`),
 //!    fed by `--workers` Zenoh sessions (`workers`);
-//! 3. `raw`: the same workers, unthrottled, to a child that only counts.
+//! 3. `raw`: the same workers, unthrottled, to a child that only counts;
+//! 4. `flood`: a fresh learner child, one legitimate worker, and one hostile session
+//!    putting `--flood` well-formed batches of fresh run ids and worker ids.
 //!
 //! The children's stdout and stderr go to files in a temporary directory, removed at the end.
 //!
 //! Prints a table; `--json PATH` writes one JSON object.
 
+mod child;
+mod flood;
 mod host;
 mod ingest_core;
 mod latency;
@@ -25,6 +29,7 @@ mod workers;
 use agents::envs::EnvArgs;
 use anyhow::ensure;
 use clap::{Args, Parser, Subcommand};
+use flood::{hostile_flood, RSS_GROWTH_BOUND_MB};
 use host::TempDir;
 use learner::LearnerArgs;
 use raw::{raw_sink, raw_zenoh, RawSinkArgs};
@@ -99,6 +104,10 @@ pub struct BenchArgs {
     /// Length of the in-process ingest-core measurement, seconds of ingest time.
     #[arg(long, default_value_t = 1.0)]
     pub core_seconds: f64,
+    /// Batches the hostile session puts in the flood phase (each of a fresh run id; the
+    /// first half each of a fresh worker id too).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub flood: u64,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -127,34 +136,42 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "durations must be positive"
     );
     ensure!(
-        a.workers >= 1 && a.batch >= 1 && a.window >= 1,
-        "--workers, --batch and --window must be at least 1"
+        a.workers >= 1 && a.batch >= 1 && a.window >= 1 && a.flood >= 2,
+        "--workers, --batch and --window must be at least 1, --flood at least 2"
     );
     let env_hash = EnvArgs::default().spec()?.fingerprint();
     let dir = TempDir(std::env::temp_dir().join(format!("bench-ingest-{}", std::process::id())));
     std::fs::create_dir_all(&dir.0)?;
     let bytes = payload_bytes(a.batch, env_hash)?;
     eprintln!(
-        "[1/3] ingest core: Ingestor::ingest in this process, {:.1} s",
+        "[1/4] ingest core: Ingestor::ingest in this process, {:.1} s",
         a.core_seconds
     );
     let core = tokio::task::block_in_place(|| ingest_core::ingest_core(a.batch, a.core_seconds))?;
     eprintln!(
-        "[2/3] learner soak: {} workers -> learner child (sc_rmax), {:.2} min after {:.1} s warm-up",
+        "[2/4] learner soak: {} workers -> learner child (sc_rmax), {:.2} min after {:.1} s warm-up",
         a.workers, a.minutes, a.warmup_seconds
     );
     let soak = learner_soak(&a, env_hash, &dir.0).await?;
     eprintln!(
-        "[3/3] raw zenoh: {} workers -> counting sink, {:.1} s",
+        "[3/4] raw zenoh: {} workers -> counting sink, {:.1} s",
         a.workers, a.raw_seconds
     );
     let raw = raw_zenoh(&a, env_hash, &dir.0).await?;
+    eprintln!(
+        "[4/4] hostile flood: {} batches of fresh run and worker ids beside one worker",
+        a.flood
+    );
+    let fl = hostile_flood(&a, env_hash, &dir.0).await?;
 
     let raw_tps = raw.messages_per_s * a.batch as f64;
     let ratio = soak.transitions_per_s / raw_tps;
     let lat = &soak.latencies;
     let (p50, p99, max) = (lat.quantile(0.5), lat.quantile(0.99), lat.max_ms);
     let meets = soak.transitions_per_s >= BAR_TRANSITIONS_PER_S;
+    let rss_growth = fl.rss_max_mb - fl.rss_before_mb;
+    let flood_bounded = rss_growth <= RSS_GROWTH_BOUND_MB;
+    let legit_share = fl.legit_during_per_s / fl.legit_before_per_s;
     let rows: Vec<(&str, String)> = vec![
         (
             "batch",
@@ -226,6 +243,45 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
             "transitions published",
             format!("{} (all folded once, 0 rejected)", soak.published),
         ),
+        (
+            "hostile flood",
+            format!(
+                "{} batches in {:.1} s ({:.0}/s)",
+                fl.flood_batches,
+                fl.flood_s,
+                fl.flood_batches as f64 / fl.flood_s
+            ),
+        ),
+        (
+            "  learner RSS",
+            format!(
+                "before {:.1}  after {:.1}  max {:.1} MiB  [{}: growth {:.1} MiB, bound {:.0}]",
+                fl.rss_before_mb,
+                fl.rss_after_mb,
+                fl.rss_max_mb,
+                if flood_bounded { "PASS" } else { "FAIL" },
+                rss_growth,
+                RSS_GROWTH_BOUND_MB
+            ),
+        ),
+        (
+            "  legitimate worker",
+            format!(
+                "{:.2} M transitions/s before, {:.2} M/s during ({legit_share:.2} of before)",
+                fl.legit_before_per_s / 1e6,
+                fl.legit_during_per_s / 1e6
+            ),
+        ),
+        (
+            "  learner kept",
+            format!(
+                "{} worker ids refused, {} batches without room, {} runs retired, {} forgotten",
+                fl.end.rejected.worker_cap,
+                fl.end.rejected.run_cap,
+                fl.end.retired_runs,
+                fl.end.forgotten_runs
+            ),
+        ),
     ];
     for (k, v) in &rows {
         println!("{k:<28} {v}");
@@ -236,6 +292,25 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
             soak.untimestamped
         );
     }
+    let flood_out = json!({
+        "batches": fl.flood_batches,
+        "s": fl.flood_s,
+        "rss_before_mb": fl.rss_before_mb,
+        "rss_after_mb": fl.rss_after_mb,
+        "rss_max_mb": fl.rss_max_mb,
+        "rss_growth_mb": rss_growth,
+        "rss_growth_bound_mb": RSS_GROWTH_BOUND_MB,
+        "rss_bounded": flood_bounded,
+        "legit_before_transitions_per_s": fl.legit_before_per_s,
+        "legit_during_transitions_per_s": fl.legit_during_per_s,
+        "legit_during_over_before": legit_share,
+        "worker_cap": fl.end.rejected.worker_cap,
+        "run_cap": fl.end.rejected.run_cap,
+        "rejected_total": fl.end.rejected.total(),
+        "retired_runs": fl.end.retired_runs,
+        "forgotten_runs": fl.end.forgotten_runs,
+        "sim_transitions": fl.end.sim_transitions,
+    });
     let out = json!({
         "transitions_per_s": soak.transitions_per_s,
         "raw_zenoh_transitions_per_s": raw_tps,
@@ -266,7 +341,8 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "batch_bytes": bytes,
         "window_batches": a.window,
         "ack_interval_ms": a.ack_interval_ms,
-        "what": "transitions_per_s: sim transitions folded by the real learner node (child process, sc_rmax on the 16x16 grid, EM + planning on the default cadence) per second of its uptime after the warm-up, fed over loopback Zenoh by `workers` peer sessions publishing TransitionBatch payloads of `batch_transitions` with ack-window flow control; raw_zenoh_*: the same payloads unthrottled to a child whose subscriber only counts; latency: Zenoh HLC timestamp of the learner's policy put to decode at each worker, during the soak; rss: learner child VmRSS (MiB) before load (idle), after the warm-up (start), at the end of the soak (end), max over the soak; ingest_core: Ingestor::ingest alone in-process on 1024 fresh payloads per round, of grid transitions; ingest_core_relocations: the same on uniformly drawn snake transitions, each with a relocation whose moments are folded too",
+        "flood": flood_out,
+        "what": "transitions_per_s: sim transitions folded by the real learner node (child process, sc_rmax on the 16x16 grid, EM + planning on the default cadence) per second of its uptime after the warm-up, fed over loopback Zenoh by `workers` peer sessions publishing TransitionBatch payloads of `batch_transitions` with ack-window flow control; raw_zenoh_*: the same payloads unthrottled to a child whose subscriber only counts; latency: Zenoh HLC timestamp of the learner's policy put to decode at each worker, during the soak; rss: learner child VmRSS (MiB) before load (idle), after the warm-up (start), at the end of the soak (end), max over the soak; ingest_core: Ingestor::ingest alone in-process on 1024 fresh payloads per round, of grid transitions; ingest_core_relocations: the same on uniformly drawn snake transitions, each with a relocation whose moments are folded too; flood: a fresh learner child beside one legitimate worker (window-flow-controlled) while a hostile session puts flood_batches one-transition batches, each of a fresh run id, the first half each of a fresh worker id too, the second half from 512 of those ids; rss growth = max over the flood minus before it; legit rates from the worker's contiguous acks over 3 s before the flood and over the flood",
     });
     if let Some(path) = &a.json {
         if let Some(parent) = path.parent() {

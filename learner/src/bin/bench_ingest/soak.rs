@@ -7,6 +7,7 @@
 //! policy put (Zenoh HLC, same host so clocks agree) and each worker takes `now - timestamp`
 //! once the policy is decoded. The learner's VmRSS is read from `/proc/<pid>/status`.
 
+use crate::child::{spawn_learner, LearnerChild};
 use crate::host::rss_mb;
 use crate::latency::LatencyHistogram;
 use crate::workers::{
@@ -16,7 +17,6 @@ use crate::workers::{
 use crate::{BenchArgs, CHILD_TIMEOUT, FLEET, LEARNER_ID};
 use anyhow::{ensure, Context};
 use indicatif::{ProgressBar, ProgressStyle};
-use keyexprs::runtime::{free_port, ChildProc, ZenohArgs};
 use keyexprs::{FleetKeys, LearnerStats, Role};
 use serde::Deserialize;
 use std::path::Path;
@@ -51,39 +51,12 @@ struct PrintedSummary {
 /// Phase 2: the learner child fed by the workers.
 pub async fn learner_soak(a: &BenchArgs, env_hash: u64, dir: &Path) -> anyhow::Result<SoakFigures> {
     let keys = FleetKeys::new(FLEET)?;
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-    // The learner's session timestamps its puts (HLC): the policy latency's start.
-    let config = dir.join("learner-zenoh.json5");
-    std::fs::write(
-        &config,
-        "{ mode: \"peer\", scouting: { multicast: { enabled: false } }, \
-         timestamping: { enabled: true } }",
-    )?;
-    let zenoh = ZenohArgs {
-        fleet: FLEET.to_owned(),
-        listen: vec![endpoint.clone()],
-        zenoh_config: Some(config),
-        ..ZenohArgs::default()
-    };
     let soak_s = a.minutes * 60.0;
     let backstop = a.warmup_seconds + soak_s + 2.0 * CHILD_TIMEOUT.as_secs_f64();
-    let mut args = vec!["learner".to_owned()];
-    args.extend(zenoh.to_cli());
-    args.extend(
-        [
-            "--id",
-            LEARNER_ID,
-            "--ack-interval-ms",
-            &a.ack_interval_ms.to_string(),
-            "--stats-interval-ms",
-            "250",
-            "--duration",
-            &backstop.to_string(),
-        ]
-        .map(str::to_owned),
-    );
-    let exe = std::env::current_exe().context("locating this binary")?;
-    let mut child = ChildProc::spawn(LEARNER_ID, &exe, &args, dir)?;
+    let LearnerChild {
+        proc: mut child,
+        endpoint,
+    } = spawn_learner(a, dir, backstop)?;
     let probe = Arc::new(Probe::new());
     let workers = open_workers(a.workers, &endpoint, a.batch, env_hash, &probe).await?;
     let monitor = &workers[0].session;

@@ -131,6 +131,11 @@ impl Worker {
         })
     }
 
+    /// Batches the learner has acknowledged, contiguously from the first.
+    pub fn acked_batches(&self) -> u64 {
+        self.acked_next.load(Ordering::Acquire)
+    }
+
     /// Publishes batches until `probe.stop`, keeping at most `window` unacknowledged ones in
     /// flight when given. Returns the transitions published.
     fn publish(&self, window: Option<u64>, probe: &Probe) -> anyhow::Result<u64> {
