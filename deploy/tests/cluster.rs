@@ -193,6 +193,8 @@ async fn snakectl_up_runs_watches_and_lists_a_cluster() {
     .map(|s| s.to_string())
     .chain([
         dir.join("logs").display().to_string(),
+        "--state-dir".into(),
+        dir.join("state").display().to_string(),
         "--json".into(),
         dir.join("up.json").display().to_string(),
     ])

@@ -14,7 +14,7 @@ use std::time::Duration;
 /// The checkpoint at `path`, of a learner on the default grid.
 fn checkpoint(path: &str) -> Checkpoint {
     let spec = *agents::envs::EnvArgs::default().spec().unwrap().ram.spec();
-    Checkpoint::load(Path::new(path), spec)
+    Checkpoint::load_durable(Path::new(path), spec)
         .unwrap()
         .expect("checkpoint written")
 }

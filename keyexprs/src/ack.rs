@@ -1,5 +1,7 @@
 //! The learner's acknowledgement to one worker: per run id, the highest contiguous sequence
-//! number it has ingested. The worker frees every buffered batch up to it.
+//! number it has ingested, and whether that is durable (in the learner's checkpoint). A sim
+//! worker frees every buffered batch up to it; a robot bridge deletes journal records only
+//! on a durable acknowledgement from the learner epoch it trusts.
 
 use serde::{Deserialize, Serialize};
 
@@ -12,6 +14,14 @@ pub struct Ack {
     pub fleet: String,
     /// The worker it is addressed to.
     pub worker_id: String,
+    /// The learner's node id.
+    pub learner_id: String,
+    /// The learner's epoch: drawn when a learner starts without a checkpoint and kept in its
+    /// checkpoint, so it names one lineage of learned state.
+    pub epoch: u64,
+    /// Whether what this acknowledges is in the learner's checkpoint on disk (false for an
+    /// `--ephemeral` learner).
+    pub durable: bool,
     /// One entry per run of that worker the learner has seen.
     pub runs: Vec<RunAck>,
 }

@@ -8,20 +8,21 @@ use thiserror::Error;
 
 /// The schema version of every message on the `v1` keys. Version 2 added the body's
 /// displacement and the wall-contact flag to every packed transition
-/// ([`crate::TRANSITION_BYTES`]); version 3 the off-cell flag. A payload of another version
+/// ([`crate::TRANSITION_BYTES`]); version 3 the off-cell flag; version 4 the learner id,
+/// epoch and durability of every [`Ack`] (batches unchanged). A payload of another version
 /// is refused as [`CodecError::WrongSchema`] (a journaled batch is upgraded first:
 /// [`crate::upgrade_batch`]).
-pub const SCHEMA_VERSION: u16 = 3;
+pub const SCHEMA_VERSION: u16 = 4;
 
 /// Encoding string of [`TransitionBatch`] payloads.
 pub const TRANSITIONS_ENCODING: &str =
-    "application/octet-stream;snake-rl/TransitionBatch/postcard/v3";
+    "application/octet-stream;snake-rl/TransitionBatch/postcard/v4";
 /// Encoding string of postcard [`Policy`] payloads.
-pub const POLICY_ENCODING: &str = "application/octet-stream;snake-rl/Policy/postcard/v3";
+pub const POLICY_ENCODING: &str = "application/octet-stream;snake-rl/Policy/postcard/v4";
 /// Encoding string of [`Ack`] payloads.
-pub const ACK_ENCODING: &str = "application/octet-stream;snake-rl/Ack/postcard/v3";
+pub const ACK_ENCODING: &str = "application/octet-stream;snake-rl/Ack/postcard/v4";
 /// Encoding string of the JSON policy (`policy/latest?format=json`).
-pub const POLICY_JSON_ENCODING: &str = "application/json;snake-rl/Policy/v3";
+pub const POLICY_JSON_ENCODING: &str = "application/json;snake-rl/Policy/v4";
 /// Encoding string of the JSON stats.
 pub const STATS_ENCODING: &str = "application/json;snake-rl/Stats/v1";
 
@@ -183,15 +184,16 @@ mod tests {
     #[test]
     fn wrong_schema_is_told_apart_from_garbage() {
         let mut b = batch(&[], "w", 0);
-        // Batches of the schemas before the displacement and the off-cell flag.
-        for old in [1, 2] {
+        // Batches of the schemas before the displacement, the off-cell flag and the
+        // acknowledgement's learner epoch.
+        for old in [1, 2, 3] {
             b.schema_version = old;
             let bytes = encode(&b).unwrap();
             assert_eq!(
                 decode::<TransitionBatch>(&bytes),
                 Err(CodecError::WrongSchema {
                     got: old,
-                    expected: 3
+                    expected: SCHEMA_VERSION
                 })
             );
         }
@@ -235,6 +237,9 @@ mod tests {
             schema_version: SCHEMA_VERSION,
             fleet: "f".into(),
             worker_id: "w".into(),
+            learner_id: "learner".into(),
+            epoch: 1 << 20,
+            durable: true,
             runs: vec![RunAck {
                 run_id: 9,
                 highest_contiguous_seq: 41,

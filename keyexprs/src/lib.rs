@@ -45,6 +45,13 @@ pub fn unix_ms() -> u64 {
         .map_or(0, |d| d.as_millis() as u64)
 }
 
+/// A fresh learner epoch ([`Ack::epoch`]): milliseconds since the Unix epoch in the high 48
+/// bits and 16 random bits, so that epochs order by creation; a robot bridge trusts only the
+/// newest epoch of its learner.
+pub fn new_epoch() -> u64 {
+    (unix_ms() << 16) | (new_run_id() & 0xffff)
+}
+
 /// A fresh random run id for this process (sequence numbers restart with it).
 pub fn new_run_id() -> u64 {
     use std::hash::BuildHasher;

@@ -99,6 +99,9 @@ pub struct LearnerStats {
     /// Health: checkpoint writes that failed (acknowledgements are held back meanwhile).
     #[serde(default)]
     pub checkpoint_failures: u64,
+    /// Bytes the learner wrote for durability (snapshots and the ingest log) since it started.
+    #[serde(default)]
+    pub checkpoint_bytes_written: u64,
     /// Health: whether the policy-maker (planner) thread runs.
     #[serde(default)]
     pub planner_alive: bool,

@@ -2,8 +2,9 @@
 //! keeps unacknowledged batches across a software upgrade, and they must reach a learner of
 //! the current schema rather than be refused or lost.
 //!
-//! Schema 3 differs from schema 2 only in a flag bit that schema 2 left zero (off-cell), so a
-//! schema-2 batch upgrades by its version alone. Schema 1 differs from schema 2 in the packed
+//! Schema 3 differs from schema 2 only in a flag bit that schema 2 left zero (off-cell), and
+//! schema 4 from schema 3 only in the acknowledgement, so a batch of schema 2 or 3 upgrades
+//! by its version alone. Schema 1 differs from schema 2 in the packed
 //! record: 12 bytes,
 //! `state u32 | action u16 | outcome u16 | reward f32`, with no displacement. Upgrading keeps
 //! every header field (fleet, env hash, source, worker, run id, sequence numbers, policy
@@ -53,8 +54,8 @@ pub struct TransitionBatchV1<'a> {
 pub fn upgrade_batch(bytes: &[u8]) -> Result<Cow<'_, [u8]>, CodecError> {
     match schema_version(bytes)? {
         SCHEMA_VERSION => return Ok(Cow::Borrowed(bytes)),
-        // Versions 2 and 3 are both the one-byte varint that starts the payload.
-        2 => {
+        // Versions 2 to 4 are all the one-byte varint that starts the payload.
+        2 | 3 => {
             let mut up = bytes.to_vec();
             up[0] = SCHEMA_VERSION as u8;
             return Ok(Cow::Owned(up));

@@ -13,10 +13,15 @@
 //! reported, naming the file, and the previous generation is loaded instead. A checkpoint of
 //! another format is refused outright: it is not damaged, and an older generation would
 //! silently roll the learner back.
+//!
+//! **Snapshots and the log.** A checkpoint is a snapshot; what the learner folds after it
+//! goes to the ingest log ([`log`]), and [`StateStore`] decides at each round of
+//! acknowledgements whether to append to the log or write a new snapshot.
 
 use crate::ingest::IngestState;
 use agents::learners::AnyLearner;
 use agents::model::RamSpec;
+use anyhow::Context;
 use atomic_write_file::AtomicWriteFile;
 use serde::{Deserialize, Serialize};
 use std::fs;
@@ -27,7 +32,8 @@ use std::path::{Path, PathBuf};
 /// exploration, type evidence, bonus table and held identifications; 3: count tables carry
 /// displacement moments, SC-Rmax its sites, frames and relocation laws; 4: the rejection
 /// counters carry `key_mismatch`; 5: magic, CRC and the agent configuration; 6: bounded
-/// worker books, with retired runs and the `worker_cap` and `run_cap` counters).
+/// worker books, with retired runs and the `worker_cap` and `run_cap` counters; and the
+/// learner's epoch).
 pub const CHECKPOINT_FORMAT: u32 = 6;
 /// The first bytes of a checkpoint file.
 const MAGIC: &[u8; 4] = b"SNKC";
@@ -105,6 +111,11 @@ pub struct Checkpoint {
     /// The agent configuration that made `agent`; `None` for counts alone (a checkpoint
     /// that `snakectl replay` wrote), which any agent may resume.
     pub agent_config: Option<AgentConfig>,
+    /// The learner's epoch ([`keyexprs::new_epoch`]): drawn by a learner that starts without
+    /// a checkpoint, kept by every one that resumes from this.
+    pub epoch: u64,
+    /// The generation of the ingest log that follows this snapshot ([`log`]).
+    pub log_generation: u64,
     /// The last published policy version: the next one is `version + 1`.
     pub version: u64,
     /// The counts and ledgers.
@@ -129,10 +140,55 @@ pub fn previous_generation(path: &Path) -> PathBuf {
     PathBuf::from(p)
 }
 
+/// The lock `<path>.lock` that one learner holds on the checkpoint at `path` while it runs
+/// (an advisory `flock`, released when the process ends however it ends).
+#[derive(Debug)]
+pub struct CheckpointLock {
+    _file: fs::File,
+}
+
+impl CheckpointLock {
+    /// Takes the lock, creating the checkpoint's directory; refused, naming the holder's pid,
+    /// while another learner holds it.
+    pub fn take(path: &Path) -> anyhow::Result<CheckpointLock> {
+        let mut lock_path = path.as_os_str().to_owned();
+        lock_path.push(".lock");
+        let lock_path = PathBuf::from(lock_path);
+        if let Some(dir) = lock_path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let mut file = fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&lock_path)
+            .with_context(|| format!("opening {}", lock_path.display()))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let holder = fs::read_to_string(&lock_path).unwrap_or_default();
+                anyhow::bail!(
+                    "{} is held by another learner (pid {}): give this one its own --state-dir, \
+                     or --ephemeral",
+                    lock_path.display(),
+                    holder.trim()
+                );
+            }
+            Err(fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("locking {}", lock_path.display()))
+            }
+        }
+        file.set_len(0)?;
+        write!(file, "{}", std::process::id())?;
+        Ok(CheckpointLock { _file: file })
+    }
+}
+
 impl Checkpoint {
     /// Writes the checkpoint atomically to `path`; what was there becomes
-    /// [`previous_generation`].
-    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+    /// [`previous_generation`]. Returns the bytes written.
+    pub fn save(&self, path: &Path) -> anyhow::Result<u64> {
         let body = postcard::to_allocvec(self)?;
         let mut bytes = Vec::with_capacity(HEADER + body.len());
         bytes.extend_from_slice(MAGIC);
@@ -148,7 +204,49 @@ impl Checkpoint {
         }
         // The commit renames the new file into place and fsyncs the directory (both renames).
         f.commit()?;
-        Ok(())
+        Ok(bytes.len() as u64)
+    }
+
+    /// The durable state at `path`: the newest usable snapshot ([`Checkpoint::load`]) with
+    /// the ingest logs after it replayed into its counts and policy version. `None` when
+    /// there is no snapshot.
+    pub fn load_durable(path: &Path, spec: RamSpec) -> anyhow::Result<Option<Checkpoint>> {
+        let Some(mut c) = Checkpoint::load(path, spec)? else {
+            return Ok(None);
+        };
+        let cfg = crate::IngestConfig {
+            fleet: c.fleet.clone(),
+            env_hash: c.env_hash,
+            spec,
+        };
+        let mut ing = crate::Ingestor::resume(
+            cfg,
+            std::mem::replace(&mut c.ingest, IngestState::new(spec)),
+        )?;
+        let mut refused = 0u64;
+        let stats = log::replay(path, c.log_generation, |record| match record {
+            log::LogRecord::Batch { key, payload } => {
+                if !matches!(
+                    ing.ingest(&key, &payload),
+                    Ok(crate::IngestOutcome::Folded { .. })
+                ) {
+                    refused += 1;
+                }
+            }
+            log::LogRecord::Version(v) => c.version = c.version.max(v),
+        })
+        .with_context(|| format!("replaying the ingest log of {}", path.display()))?;
+        if stats.records > 0 {
+            tracing::info!(
+                records = stats.records,
+                refused,
+                version = c.version,
+                "replayed the ingest log of {}",
+                path.display()
+            );
+        }
+        c.ingest = ing.state().clone();
+        Ok(Some(c))
     }
 
     /// Reads the checkpoint at `path` for a learner of `spec`, falling back to the previous
@@ -220,5 +318,11 @@ fn read(path: &Path, spec: RamSpec) -> Result<Option<Checkpoint>, Unusable> {
     Ok(Some(c))
 }
 
+pub mod log;
+#[cfg(test)]
+mod log_tests;
+mod store;
 #[cfg(test)]
 mod tests;
+
+pub use store::StateStore;

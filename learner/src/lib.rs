@@ -17,8 +17,8 @@ mod policy_maker;
 
 pub use checkpoint::Checkpoint;
 pub use ingest::{
-    IngestConfig, IngestOutcome, IngestState, Ingestor, Reject, MAX_AHEAD_PER_WORKER,
+    AckOrigin, IngestConfig, IngestOutcome, IngestState, Ingestor, Reject, MAX_AHEAD_PER_WORKER,
     MAX_OPEN_RUNS, MAX_REAL_WORKERS, MAX_RETIRED_RUNS, MAX_SIM_WORKERS,
 };
-pub use node::{run, LearnerArgs, LearnerSummary};
+pub use node::{run, LearnerArgs, LearnerSummary, StateArgs, CHECKPOINT_FILE};
 pub use policy_maker::{PolicyMaker, PolicyRequest};

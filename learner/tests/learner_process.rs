@@ -82,7 +82,11 @@ impl Rig {
         }
         args.extend(extra.iter().map(|a| a.to_string()));
         let exe = Path::new(env!("CARGO_BIN_EXE_learner"));
-        ChildProc::spawn_with_env(name, exe, &args, env, &self.dir).unwrap()
+        // The default state directory lies in the rig's own directory.
+        let state = self.dir.join("xdg-state").display().to_string();
+        let mut env = env.to_vec();
+        env.push(("XDG_STATE_HOME", &state));
+        ChildProc::spawn_with_env(name, exe, &args, &env, &self.dir).unwrap()
     }
 
     /// A rig with a learner (no checkpoint) up.
@@ -419,10 +423,127 @@ async fn the_stats_report_checkpoint_and_planner_health() {
     rig.wait_alive().await;
     std::fs::remove_dir_all(&dir).unwrap();
     std::fs::write(&dir, b"not a directory").unwrap();
-    rig.send_batch(2, 0, 100);
+    // A batch larger than the state makes the next round a snapshot, which cannot be written.
+    rig.send_batch(2, 0, 40_000);
     let st = rig.wait_stats(|s| s.checkpoint_failures >= 5).await;
     // Five failures on the 100 ms cadence: the last good checkpoint is at least 0.4 s old.
     assert!(st.checkpoint_age_s.is_none_or(|a| a >= 0.4), "{st:?}");
     assert!(st.planner_alive);
     drop(learner);
+}
+
+/// Waits (bounded) for an ack on `ack/t0` from learner `from`.
+async fn ack_from(rig: &Rig, from: &str) -> Ack {
+    let sub = rig
+        .session
+        .declare_subscriber(rig.keys.ack("t0").unwrap())
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while Instant::now() < deadline {
+        if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(500), sub.recv_async()).await
+        {
+            let ack: Ack = decode(&s.payload().to_bytes()).unwrap();
+            if ack.learner_id == from {
+                return ack;
+            }
+        }
+    }
+    panic!("no ack from {from}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_learner_is_durable_by_default_locks_its_state_and_acks_say_so() {
+    let rig = Rig::new("durable").await;
+    let learner = rig.spawn_learner("learner", None);
+    rig.wait_alive().await;
+    rig.send_batch(1, 0, 100);
+    let ack = ack_from(&rig, "learner").await;
+    assert!(ack.durable, "{ack:?}");
+    let ckpt = rig
+        .dir
+        .join("xdg-state/snake-rl/durable/learner")
+        .join(learner::CHECKPOINT_FILE);
+    assert!(
+        ckpt.exists(),
+        "no checkpoint at the default {}",
+        ckpt.display()
+    );
+
+    // A second learner on the same state is refused while the first runs, naming the lock.
+    let mut second = rig.spawn_learner("second", None);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let status = loop {
+        if let Some(s) = second.exited() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "the second learner did not stop");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(!status.success());
+    let log = std::fs::read_to_string(rig.dir.join("second.log")).unwrap();
+    assert!(log.contains("is held by another learner"), "{log}");
+
+    // Restarted, it resumes: the same epoch, the counts kept.
+    stop(learner);
+    let learner = rig.spawn_learner("learner", None);
+    rig.wait_alive().await;
+    rig.send_batch(1, 1, 50);
+    let again = ack_from(&rig, "learner").await;
+    assert_eq!((again.epoch, again.durable), (ack.epoch, true));
+    let st = rig.wait_stats(|s| s.sim_transitions >= 150).await;
+    assert_eq!(st.sim_transitions, 150);
+    stop(learner);
+
+    // An ephemeral learner writes nothing, and says so in its acks.
+    let eph = rig.spawn_learner_with("eph", None, &["--id", "eph", "--ephemeral"], &[]);
+    let mut ack = None;
+    for _ in 0..15 {
+        rig.send_batch(2, 0, 10);
+        if let Ok(a) = tokio::time::timeout(Duration::from_secs(1), ack_from(&rig, "eph")).await {
+            ack = Some(a);
+            break;
+        }
+    }
+    let ack = ack.expect("no ack from the ephemeral learner within 15 s");
+    assert!(!ack.durable);
+    assert!(!rig.dir.join("xdg-state/snake-rl/durable/eph").exists());
+    stop(eph);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_killed_learner_resumes_everything_it_acknowledged_from_its_ingest_log() {
+    let rig = Rig::new("killed").await;
+    let mut learner = rig.spawn_learner("learner", None);
+    rig.wait_alive().await;
+    for seq in 0..3 {
+        rig.send_batch(1, seq, 40);
+    }
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let ack = ack_from(&rig, "learner").await;
+        if ack.runs.iter().any(|r| r.highest_contiguous_seq == 2) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never acknowledged all three");
+    }
+    // SIGKILL: no shutdown snapshot; what was acknowledged is in the ingest log.
+    learner.kill();
+    let state = rig.dir.join("xdg-state/snake-rl/killed/learner");
+    let logged: u64 = std::fs::read_dir(&state)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".log-"))
+        .map(|e| e.metadata().unwrap().len())
+        .sum();
+    assert!(logged > 0, "nothing in the ingest log");
+    let learner = rig.spawn_learner("learner-2", None);
+    rig.wait_alive().await;
+    let st = rig.wait_stats(|s| s.sim_transitions >= 120).await;
+    assert_eq!(st.sim_transitions, 120);
+    // The batches come again (the sender missed the acks): duplicates, not counted twice.
+    rig.send_batch(1, 1, 40);
+    let st = rig.wait_stats(|s| s.duplicates >= 1).await;
+    assert_eq!(st.sim_transitions, 120);
+    stop(learner);
 }

@@ -107,13 +107,14 @@ impl Bridge {
         startup_step("mdp")?;
         let mdp = RobotMdp::load(cfg.sim_config.as_deref())?;
         startup_step("journal")?;
-        let journal = Journal::open(
+        let mut journal = Journal::open(
             &cfg.journal.dir,
             cfg.journal.max_bytes,
             cfg.journal.segment_bytes,
             cfg.journal.fsync,
         )
         .with_context(|| format!("journal {}", cfg.journal.dir.display()))?;
+        journal.trust_learner(&cfg.journal.trusted_learner);
         tracing::info!(
             recovered = journal.counters.recovered_batches,
             torn_bytes = journal.counters.torn_bytes,

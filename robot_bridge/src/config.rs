@@ -89,6 +89,9 @@ pub struct JournalConfig {
     pub segment_bytes: u64,
     /// fsync after every record (off only for benchmarks on tmpfs). Default true.
     pub fsync: bool,
+    /// The node id of the learner whose durable acknowledgements delete records (see
+    /// `journal::trust`). Default `learner`.
+    pub trusted_learner: String,
 }
 
 impl Default for JournalConfig {
@@ -98,6 +101,7 @@ impl Default for JournalConfig {
             max_bytes: 64 << 20,
             segment_bytes: 64 << 10,
             fsync: true,
+            trusted_learner: crate::journal::trust::DEFAULT_TRUSTED_LEARNER.to_owned(),
         }
     }
 }
@@ -273,6 +277,8 @@ impl BridgeConfig {
         if j.segment_bytes < 1024 || j.max_bytes < 2 * j.segment_bytes {
             return bad("journal: segment_bytes >= 1024 and max_bytes >= 2 segments".into());
         }
+        keyexprs::check_segment("journal.trusted_learner", &j.trusted_learner)
+            .map_err(|e| BridgeConfigError::Invalid(e.to_string()))?;
         match &self.hardware {
             HardwareConfig::Virtual(v) => {
                 if !(v.speedup.is_finite() && v.speedup >= 1.0 && v.speedup <= 100.0) {

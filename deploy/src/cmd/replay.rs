@@ -163,16 +163,23 @@ fn write_checkpoint(
         "{} exists: a learner would lose its state (use --force to overwrite)",
         path.display()
     );
+    // Past every ingest log already beside it, so that none is replayed onto these counts.
+    let log_generation = learner::checkpoint::log::generations(path)?
+        .last()
+        .map_or(0, |g| g + 1);
     Checkpoint {
         fleet: s.fleet.clone(),
         env_hash,
         agent_config: None,
+        epoch: keyexprs::new_epoch(),
+        log_generation,
         version: s.last_policy_version,
         ingest: ing.state().clone(),
         agent: None,
     }
     .save(path)
-    .with_context(|| format!("writing {}", path.display()))
+    .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
 }
 
 /// What one recorded run needs acknowledged.

@@ -50,9 +50,9 @@ pub struct UpArgs {
     /// Stop after this many seconds [default: until Ctrl-C].
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Learner checkpoint file (resumed from if present).
-    #[arg(long, value_name = "FILE")]
-    pub checkpoint: Option<PathBuf>,
+    /// Where the learner keeps its state (durable by default).
+    #[command(flatten)]
+    pub state: learner::StateArgs,
     /// Let `--listen` reach beyond loopback without an access-control list (what
     /// `snakectl router --insecure` allows; for a closed lab network only).
     #[arg(long)]
@@ -162,9 +162,7 @@ pub(super) async fn run(args: UpArgs) -> anyhow::Result<UpSummary> {
         "--exploration".to_owned(),
         args.exploration.to_string(),
     ]);
-    if let Some(c) = &args.checkpoint {
-        learner_args.extend(["--checkpoint".to_owned(), c.display().to_string()]);
-    }
+    learner_args.extend(args.state.to_cli());
     let mut learner = ChildProc::spawn("learner", &exe, &learner_args, &log_dir)?;
     let mut workers = Vec::new();
     for i in 0..args.workers {

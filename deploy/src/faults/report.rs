@@ -111,7 +111,7 @@ impl FaultReport {
         self.bridge_runs = cluster.runs(ROBOT);
         self.real_from_journal = lock(obs).real_from_journal;
         let spec = *super::cluster::env().spec()?.ram.spec();
-        let fin = Checkpoint::load(&cluster.checkpoint(), spec)?
+        let fin = Checkpoint::load_durable(&cluster.checkpoint(), spec)?
             .context("the learner left no checkpoint")?;
         let final_per_worker = tally(self, &fin, &obs_now(obs));
         compare_with_reference(self, &fin, obs);

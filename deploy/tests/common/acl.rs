@@ -161,7 +161,9 @@ pub fn spawn_node(c: &Cluster, name: &str, config: &Path, cmd: &str, extra: &[&s
         .map(|s| s.to_string())
         .collect();
     a.extend(extra.iter().map(|s| s.to_string()));
-    ChildProc::spawn(name, snakectl(), &a, &c.dir).unwrap()
+    let state = c.state_home();
+    let env = [("XDG_STATE_HOME", state.as_str())];
+    ChildProc::spawn_with_env(name, snakectl(), &a, &env, &c.dir).unwrap()
 }
 
 /// A well-formed policy of `fleet` with version `version`, from nobody entitled to send it.

@@ -76,7 +76,15 @@ impl Cluster {
         let mut args: Vec<String> = cmd.iter().map(|s| s.to_string()).collect();
         args.extend(ZenohArgs::client_of(&self.fleet, &self.endpoint).to_cli());
         args.extend(extra.iter().map(|s| s.to_string()));
-        ChildProc::spawn(name, snakectl(), &args, &self.dir).unwrap()
+        let state = self.state_home();
+        let env = [("XDG_STATE_HOME", state.as_str())];
+        ChildProc::spawn_with_env(name, snakectl(), &args, &env, &self.dir).unwrap()
+    }
+
+    /// The children's `XDG_STATE_HOME`: learners keep their default state in this
+    /// cluster's directory, removed with it.
+    pub fn state_home(&self) -> String {
+        self.dir.join("state").display().to_string()
     }
 
     /// A learner with fast cadences.

@@ -20,6 +20,8 @@ fn checkpoint(version: u64) -> Checkpoint {
         fleet: "f".into(),
         env_hash: 3,
         agent_config: None,
+        epoch: 5,
+        log_generation: 0,
         version,
         ingest: IngestState::new(SPEC),
         agent: None,

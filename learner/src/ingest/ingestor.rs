@@ -4,7 +4,7 @@
 use super::book::{BookAdmission, WorkerBook, MAX_AHEAD_PER_WORKER, MAX_OPEN_RUNS};
 use super::ledger::Admission;
 use super::reject::{check_header, check_key, check_sequence, check_transitions, Reject};
-use super::state::{max_workers, IngestState};
+use super::state::{max_workers, AckOrigin, IngestState};
 use agents::model::{RamError, RamSpec};
 use keyexprs::{decode, Ack, CodecError, Source, TransitionBatch, WorkerLag};
 use serde::{Deserialize, Serialize};
@@ -180,9 +180,10 @@ impl Ingestor {
         })
     }
 
-    /// The acknowledgements due since the last call (one per worker with new batches).
-    pub fn take_acks(&mut self) -> Vec<Ack> {
-        self.state.take_acks(&self.cfg.fleet)
+    /// The acknowledgements due since the last call (one per worker with new batches), as
+    /// `origin` sends them.
+    pub fn take_acks(&mut self, origin: &AckOrigin) -> Vec<Ack> {
+        self.state.take_acks(&self.cfg.fleet, origin)
     }
 
     /// Transitions folded per worker (over all its runs), sorted by worker id.

@@ -14,7 +14,7 @@ mod state;
 pub use book::{MAX_AHEAD_PER_WORKER, MAX_OPEN_RUNS, MAX_RETIRED_RUNS};
 pub use ingestor::{IngestConfig, IngestOutcome, Ingestor};
 pub use reject::Reject;
-pub use state::{IngestState, MAX_REAL_WORKERS, MAX_SIM_WORKERS};
+pub use state::{AckOrigin, IngestState, MAX_REAL_WORKERS, MAX_SIM_WORKERS};
 
 #[cfg(test)]
 mod tests;

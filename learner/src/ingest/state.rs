@@ -8,6 +8,18 @@ use keyexprs::{Ack, RejectCounts, Source, WorkerLag, SCHEMA_VERSION};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
+/// Who acknowledges: the learner's node id, its epoch, and whether what it acknowledges is
+/// in its checkpoint on disk ([`Ack::durable`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AckOrigin {
+    /// The learner's node id.
+    pub learner_id: String,
+    /// Its epoch ([`keyexprs::new_epoch`]).
+    pub epoch: u64,
+    /// Whether it checkpoints before it acknowledges.
+    pub durable: bool,
+}
+
 /// Sim worker ids the learner keeps books for. The learner cannot see Zenoh principals; the
 /// router's ACL binds each principal to its own `transitions/<sim|real>/<id>` key, so the
 /// learner bounds worker ids per key class, and a flood on sim keys never crowds out a robot.
@@ -105,7 +117,7 @@ impl IngestState {
     }
 
     /// The acknowledgements due since the last call (one per worker with new batches).
-    pub(super) fn take_acks(&mut self, fleet: &str) -> Vec<Ack> {
+    pub(super) fn take_acks(&mut self, fleet: &str, origin: &AckOrigin) -> Vec<Ack> {
         self.workers
             .iter_mut()
             .filter(|(_, b)| b.ack_due)
@@ -113,6 +125,9 @@ impl IngestState {
                 schema_version: SCHEMA_VERSION,
                 fleet: fleet.to_owned(),
                 worker_id: id.clone(),
+                learner_id: origin.learner_id.clone(),
+                epoch: origin.epoch,
+                durable: origin.durable,
                 runs: b.take_run_acks(),
             })
             .collect()

@@ -1,6 +1,8 @@
 //! The ingest core as a whole: folding, de-duplication, acknowledgements, rejections, lag.
 
-use super::{IngestConfig, IngestOutcome, Ingestor, Reject, MAX_OPEN_RUNS, MAX_SIM_WORKERS};
+use super::{
+    AckOrigin, IngestConfig, IngestOutcome, Ingestor, Reject, MAX_OPEN_RUNS, MAX_SIM_WORKERS,
+};
 use agents::model::{Displacement, RamSpec, Transition};
 use keyexprs::{
     encode, BatchStamp, PackedTransitions, RejectCounts, RunAck, Source, TransitionBatch,
@@ -12,6 +14,13 @@ const SPEC: RamSpec = RamSpec {
     n_states: 4,
     n_actions: 2,
     n_outcomes: 3,
+};
+
+/// The learner that acknowledges.
+const ORIGIN: AckOrigin = AckOrigin {
+    learner_id: String::new(),
+    epoch: 7,
+    durable: true,
 };
 
 /// Worker `w0`'s key in fleet `f`: the one [`batch`]es come from.
@@ -65,7 +74,7 @@ fn folds_dedups_and_acks() {
     assert_eq!(ing.state().sim.get(1, 1, 2), 2.0);
     assert_eq!(ing.state().sim.total(), 3.0);
     assert_eq!(ing.state().duplicates, 1);
-    let acks = ing.take_acks();
+    let acks = ing.take_acks(&ORIGIN);
     assert_eq!(acks.len(), 1);
     assert_eq!(
         acks[0].runs,
@@ -75,7 +84,7 @@ fn folds_dedups_and_acks() {
             transitions: 3
         }]
     );
-    assert!(ing.take_acks().is_empty());
+    assert!(ing.take_acks(&ORIGIN).is_empty());
 }
 
 #[test]
@@ -145,7 +154,7 @@ fn each_bad_kind_has_its_counter_and_leaves_counts_alone() {
         }
     );
     assert_eq!(ing.state().sim.total(), 0.0);
-    assert!(ing.take_acks().is_empty());
+    assert!(ing.take_acks(&ORIGIN).is_empty());
     assert!(ing.ingest(W0, &encode(&good).unwrap()).is_ok());
     assert_eq!(ing.state().sim.total(), 1.0);
 }
@@ -338,7 +347,7 @@ fn a_robot_resending_many_runs_to_a_learner_that_lost_its_checkpoint_loses_nothi
     assert_eq!(ing.state().rejected.total(), 0);
     assert!(ing.state().retired_runs > 0);
     // Every run is acknowledged in full, so the journal frees it, even the retired ones...
-    let acks = ing.take_acks();
+    let acks = ing.take_acks(&ORIGIN);
     for &run in &runs {
         let a = acks[0]
             .runs

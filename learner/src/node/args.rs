@@ -64,11 +64,10 @@ pub struct LearnerArgs {
     /// so keep this well below that (30 s by default).
     #[arg(long, default_value_t = 1000)]
     pub permit_interval_ms: u64,
-    /// Checkpoint file: resumed from at start, written atomically on the ack cadence and at
-    /// shutdown.
-    #[arg(long, value_name = "FILE")]
-    pub checkpoint: Option<PathBuf>,
-    /// Checkpoint (when --checkpoint is given) and acknowledge this often (ms).
+    /// Where the learner keeps its state.
+    #[command(flatten)]
+    pub state: StateArgs,
+    /// Checkpoint (unless --ephemeral) and acknowledge this often (ms).
     #[arg(long, default_value_t = 500)]
     pub ack_interval_ms: u64,
     /// Stats period (ms).
@@ -80,6 +79,75 @@ pub struct LearnerArgs {
     /// Write the learning curve here (curve.csv each stats period, curve.svg).
     #[arg(long, value_name = "DIR")]
     pub curve: Option<PathBuf>,
+}
+
+/// The checkpoint's file name in the state directory.
+pub const CHECKPOINT_FILE: &str = "learner.ckpt";
+
+/// Where a learner keeps its checkpoint, shared by `learner` and `snakectl up`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct StateArgs {
+    /// Where the learner keeps its state: its checkpoint `learner.ckpt` (resumed from at
+    /// start, written atomically before each round of acknowledgements and at shutdown), the
+    /// previous generation `learner.ckpt.prev`, and the lock `learner.ckpt.lock` that keeps a
+    /// second learner out [default: $XDG_STATE_HOME/snake-rl/FLEET/ID, else
+    /// ~/.local/state/snake-rl/FLEET/ID].
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+    /// The checkpoint file itself, wherever it is [default: STATE_DIR/learner.ckpt].
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Keep no state: nothing is resumed or written, and acknowledgements say they are not
+    /// durable, so a robot bridge keeps its journal until a durable learner holds it. For
+    /// tests and throw-away runs.
+    #[arg(long, conflicts_with_all = ["state_dir", "checkpoint"])]
+    pub ephemeral: bool,
+}
+
+impl StateArgs {
+    /// Where the checkpoint of learner `id` of `fleet` is: `None` when `--ephemeral`; else
+    /// `--checkpoint`, or `learner.ckpt` in `--state-dir` or its default.
+    pub fn checkpoint_path(&self, fleet: &str, id: &str) -> anyhow::Result<Option<PathBuf>> {
+        if self.ephemeral {
+            return Ok(None);
+        }
+        if let Some(file) = &self.checkpoint {
+            return Ok(Some(file.clone()));
+        }
+        let dir = match &self.state_dir {
+            Some(d) => d.clone(),
+            None => default_state_dir(fleet, id)?,
+        };
+        Ok(Some(dir.join(CHECKPOINT_FILE)))
+    }
+
+    /// The same options as command-line arguments (for a child learner).
+    pub fn to_cli(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if let Some(d) = &self.state_dir {
+            out.extend(["--state-dir".to_owned(), d.display().to_string()]);
+        }
+        if let Some(f) = &self.checkpoint {
+            out.extend(["--checkpoint".to_owned(), f.display().to_string()]);
+        }
+        if self.ephemeral {
+            out.push("--ephemeral".to_owned());
+        }
+        out
+    }
+}
+
+/// `$XDG_STATE_HOME/snake-rl/FLEET/ID`, else `$HOME/.local/state/snake-rl/FLEET/ID`.
+fn default_state_dir(fleet: &str, id: &str) -> anyhow::Result<PathBuf> {
+    let base = match (std::env::var_os("XDG_STATE_HOME"), std::env::var_os("HOME")) {
+        (Some(x), _) if !x.is_empty() => PathBuf::from(x),
+        (_, Some(h)) if !h.is_empty() => PathBuf::from(h).join(".local/state"),
+        _ => anyhow::bail!(
+            "neither XDG_STATE_HOME nor HOME is set: give --state-dir DIR, or --ephemeral to keep \
+             no state"
+        ),
+    };
+    Ok(base.join("snake-rl").join(fleet).join(id))
 }
 
 fn parse_kind(s: &str) -> Result<LearnerKind, String> {

@@ -6,13 +6,12 @@ use super::args::LearnerArgs;
 use super::queue::{IngestQueue, INGEST_QUEUE_BYTES};
 use super::run::LearnerSummary;
 use super::shared::Shared;
-use crate::checkpoint::{AgentConfig, Checkpoint};
+use crate::checkpoint::{AgentConfig, Checkpoint, StateStore};
 use crate::curve::Curve;
-use crate::ingest::Ingestor;
+use crate::ingest::{AckOrigin, IngestOutcome, Ingestor};
 use crate::policy_maker::PolicyRequest;
 use agents::learners::AnyLearner;
 use agents::model::SimToReal;
-use anyhow::Context;
 use keyexprs::runtime::LogBudget;
 use keyexprs::{encode, Ack, FleetKeys, LearnerStats, Role, WireMessage};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -60,8 +59,12 @@ pub(super) struct IngestLoop {
     pub(super) env_hash: u64,
     /// What the checkpoint records of the agent's configuration.
     pub(super) agent_config: AgentConfig,
-    /// `(batches, version)` at the last checkpoint.
-    pub(super) saved: (u64, u64),
+    /// The snapshots and the ingest log (`None`: `--ephemeral`).
+    pub(super) store: Option<StateStore>,
+    /// The policy version last written to the ingest log.
+    pub(super) logged_version: u64,
+    /// Who the acknowledgements are from.
+    pub(super) ack_origin: AckOrigin,
     /// The learning-curve writer (`--curve`).
     pub(super) curve: Option<Curve>,
     /// When the checkpoint was last known current (written, or found unchanged).
@@ -113,13 +116,7 @@ impl IngestLoop {
             }
             if last_ack.elapsed() >= ack_interval {
                 last_ack = Instant::now();
-                let agent = self
-                    .shared
-                    .agent
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .clone();
-                if let Err(e) = self.durable_ack(version, agent) {
+                if let Err(e) = self.durable_ack(version, None) {
                     tracing::error!("checkpoint failed, acknowledgements held back: {e:#}");
                 }
             }
@@ -142,9 +139,18 @@ impl IngestLoop {
 
     fn ingest(&mut self, sample: &Sample) {
         let key = sample.key_expr().as_str();
-        if let Err(e) = self.ingestor.ingest(key, &sample.payload().to_bytes()) {
-            if self.reject_log.allow("rejected batches") {
-                tracing::warn!("rejected a batch: {e}");
+        let payload = sample.payload().to_bytes();
+        match self.ingestor.ingest(key, &payload) {
+            Ok(IngestOutcome::Folded { .. }) => {
+                if let Some(store) = &mut self.store {
+                    store.log_batch(key, &payload);
+                }
+            }
+            Ok(IngestOutcome::Duplicate) => {}
+            Err(e) => {
+                if self.reject_log.allow("rejected batches") {
+                    tracing::warn!("rejected a batch: {e}");
+                }
             }
         }
     }
@@ -169,33 +175,52 @@ impl IngestLoop {
     }
 
     /// Checkpoints (when configured and something changed), then sends the acks due.
+    /// Makes what was folded durable (unless `--ephemeral`), then acknowledges it. The agent
+    /// a snapshot holds is `final_agent` if given (at shutdown), else the latest published.
     pub(super) fn durable_ack(
         &mut self,
         version: u64,
-        agent: Option<AnyLearner>,
+        final_agent: Option<AnyLearner>,
     ) -> anyhow::Result<()> {
-        if let Some(path) = &self.args.checkpoint {
-            let mark = (self.ingestor.state().batches, version);
-            if mark != self.saved {
-                let written = Checkpoint {
-                    fleet: self.args.zenoh.fleet.clone(),
-                    env_hash: self.env_hash,
-                    agent_config: Some(self.agent_config.clone()),
-                    version,
-                    ingest: self.ingestor.state().clone(),
-                    agent,
-                }
-                .save(path)
-                .with_context(|| format!("writing {}", path.display()));
-                if written.is_err() {
-                    self.checkpoint_failures += 1;
-                }
-                written?;
-                self.saved = mark;
+        let IngestLoop {
+            store,
+            ingestor,
+            args,
+            env_hash,
+            agent_config,
+            ack_origin,
+            shared,
+            logged_version,
+            ..
+        } = self;
+        if let Some(store) = store {
+            if version != *logged_version {
+                store.log_version(version);
+                *logged_version = version;
+            }
+            let snapshot = || Checkpoint {
+                fleet: args.zenoh.fleet.clone(),
+                env_hash: *env_hash,
+                agent_config: Some(agent_config.clone()),
+                epoch: ack_origin.epoch,
+                log_generation: 0,
+                version,
+                ingest: ingestor.state().clone(),
+                agent: final_agent.or_else(|| {
+                    shared
+                        .agent
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .clone()
+                }),
+            };
+            if let Err(e) = store.sync(snapshot) {
+                self.checkpoint_failures += 1;
+                return Err(e);
             }
             self.checkpointed_at = Some(Instant::now());
         }
-        for ack in self.ingestor.take_acks() {
+        for ack in self.ingestor.take_acks(&self.ack_origin) {
             self.send_ack(&ack);
         }
         Ok(())
@@ -244,6 +269,7 @@ impl IngestLoop {
             lag: self.ingestor.lag(),
             checkpoint_age_s: self.checkpointed_at.map(|t| t.elapsed().as_secs_f64()),
             checkpoint_failures: self.checkpoint_failures,
+            checkpoint_bytes_written: self.store.as_ref().map_or(0, StateStore::bytes_written),
             planner_alive: self.shared.planner_alive.load(Ordering::Acquire),
             last_plan_age_s: last_plan.map(|(at, _)| at.elapsed().as_secs_f64()),
             last_plan_s: last_plan.map(|(_, took)| took.as_secs_f64()),

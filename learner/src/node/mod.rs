@@ -11,8 +11,9 @@
 //!
 //! Cadences: a new policy after `--publish-every` new transitions or `--publish-interval-ms`,
 //! whichever comes first, and only when new transitions arrived. Every `--ack-interval-ms`
-//! the learner checkpoints (with `--checkpoint`) and then acknowledges, so an ack only
-//! covers transitions that are on disk when checkpointing is on. After
+//! the learner checkpoints (unless `--ephemeral`) and then acknowledges, so an ack only
+//! covers transitions that are on disk; each ack names the learner, its epoch and whether it
+//! is durable. After
 //! `--permit-interval-ms` without a new policy the policy maker re-issues the latest one,
 //! freshly stamped: the robot bridge's dead-man permit (it acts only on a policy issued
 //! within its `policy_max_age_s`).
@@ -20,9 +21,10 @@
 mod args;
 mod ingest_loop;
 mod queue;
+mod resume;
 mod run;
 mod serving;
 mod shared;
 
-pub use args::LearnerArgs;
+pub use args::{LearnerArgs, StateArgs, CHECKPOINT_FILE};
 pub use run::{run, LearnerSummary};

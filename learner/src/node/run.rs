@@ -3,20 +3,20 @@
 
 use super::args::LearnerArgs;
 use super::ingest_loop::{self, IngestLoop, REJECT_LOG_LINES_PER_S};
+use super::resume::{resume, Resumed};
 use super::serving;
 use super::shared::Shared;
-use crate::checkpoint::{AgentConfig, Checkpoint};
+use crate::checkpoint::{AgentConfig, CheckpointLock};
 use crate::curve::Curve;
-use crate::ingest::{IngestConfig, Ingestor};
+use crate::ingest::{AckOrigin, IngestConfig};
 use crate::policy_maker::{PolicyMaker, PolicyRequest};
-use agents::learners::{default_known_threshold, AnyLearner, LearnerKind, LearnerParams};
+use agents::learners::{default_known_threshold, LearnerKind, LearnerParams};
 use agents::planning::ValueIteration;
 use anyhow::Context;
 use keyexprs::runtime::{wait_for_stop, LogBudget};
 use keyexprs::{FleetKeys, RejectCounts, Role, WorkerLag};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
@@ -100,48 +100,26 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         real_weight: args.real_weight,
         sim_prior_strength: args.sim_prior_strength,
     };
-    let resumed = match &args.checkpoint {
-        Some(p) => Checkpoint::load(p, *spec.ram.spec())?,
-        None => None,
-    };
-    let (ingestor, last_version, agent) = match resumed {
-        Some(c) => {
-            let path = args
-                .checkpoint
-                .as_deref()
-                .unwrap_or(Path::new(""))
-                .display();
-            anyhow::ensure!(
-                c.fleet == cfg.fleet && c.env_hash == env_hash,
-                "checkpoint {path} is of fleet {:?} env hash {:#x}, this learner runs fleet {:?} \
-                 env hash {env_hash:#x}: give the checkpoint's fleet and environment, or a fresh \
-                 --checkpoint path",
-                c.fleet,
-                c.env_hash,
-                cfg.fleet
-            );
-            if let Some(theirs) = &c.agent_config {
-                agent_config.admits(theirs).map_err(|diffs| {
-                    anyhow::anyhow!(
-                        "checkpoint {path} was made by another agent configuration ({diffs}): \
-                         give its flags, or a fresh --checkpoint path"
-                    )
-                })?;
-            }
-            let agent = match c.agent {
-                Some(a) => a,
-                None => new_agent(&args, &spec, &params)?,
-            };
-            tracing::info!(
-                version = c.version,
-                sim = c.ingest.sim_transitions,
-                real = c.ingest.real_transitions,
-                "resumed from checkpoint"
-            );
-            (Ingestor::resume(cfg, c.ingest)?, c.version, agent)
-        }
-        None => (Ingestor::new(cfg), 0, new_agent(&args, &spec, &params)?),
-    };
+    let checkpoint = args.state.checkpoint_path(&args.zenoh.fleet, &args.id)?;
+    let _lock = checkpoint
+        .as_deref()
+        .map(CheckpointLock::take)
+        .transpose()?;
+    let Resumed {
+        ingestor,
+        version: last_version,
+        agent,
+        epoch,
+        store,
+    } = resume(
+        &args,
+        checkpoint.as_deref(),
+        cfg,
+        &spec,
+        &params,
+        &agent_config,
+        env_hash,
+    )?;
 
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
     let shared = Arc::new(Shared::new(last_version));
@@ -156,7 +134,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         .map_err(anyhow::Error::from_boxed)?;
     let (maker_tx, maker_rx) = mpsc::channel::<PolicyRequest>();
     let maker = PolicyMaker::new(agent, last_version, args.zenoh.fleet.clone(), env_hash);
-    let keep_agent = args.checkpoint.is_some();
+    let keep_agent = checkpoint.is_some();
     let making = serving::spawn_policy_maker(
         maker,
         maker_rx,
@@ -181,7 +159,13 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         started,
         env_hash,
         agent_config,
-        saved: (u64::MAX, u64::MAX),
+        ack_origin: AckOrigin {
+            learner_id: args.id.clone(),
+            epoch,
+            durable: checkpoint.is_some(),
+        },
+        store,
+        logged_version: last_version,
         curve,
         checkpointed_at: None,
         checkpoint_failures: 0,
@@ -203,6 +187,10 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let maker = making
         .join()
         .map_err(|_| anyhow::anyhow!("policy-maker thread panicked"))?;
+    if let Some(store) = &mut ingest.store {
+        // At shutdown a snapshot, so the next start replays nothing.
+        store.request_snapshot();
+    }
     ingest.durable_ack(maker.version(), Some(maker.agent().clone()))?;
     ingest.publish_stats(ingest.total() as f64 / started.elapsed().as_secs_f64());
     if let Some(c) = &ingest.curve {
@@ -212,14 +200,4 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
     let summary = ingest.summary(maker.version());
     session.close().await.map_err(anyhow::Error::from_boxed)?;
     Ok(summary)
-}
-
-fn new_agent(
-    args: &LearnerArgs,
-    spec: &agents::model::EnvSpec,
-    params: &LearnerParams,
-) -> anyhow::Result<AnyLearner> {
-    let types = args.env.true_types()?;
-    AnyLearner::new(args.agent, spec, params, types.as_deref())
-        .with_context(|| format!("building agent {}", args.agent.name()))
 }

@@ -37,6 +37,7 @@ use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use trust::{AckVerdict, LearnerTrust, DEFAULT_TRUSTED_LEARNER};
 use watermark::Watermark;
 
 /// The segment header: magic and format.
@@ -117,6 +118,13 @@ pub struct JournalCounters {
     pub acked_batches: u64,
     /// Transitions acknowledged.
     pub acked_transitions: u64,
+    /// Acknowledgements that deleted nothing: not durable (an `--ephemeral` learner), or
+    /// from another learner than the trusted one.
+    pub untrusted_acks: u64,
+    /// Acknowledgements of an epoch older than the trusted learner's newest.
+    pub stale_epoch_acks: u64,
+    /// Times the trusted learner came back with a new epoch (it lost or replaced its state).
+    pub epoch_changes: u64,
 }
 
 /// The journal. Not shared: one thread owns it.
@@ -131,6 +139,7 @@ pub struct Journal {
     bytes: u64,
     pending: BTreeMap<(u64, u64), Pending>,
     watermark: Watermark,
+    trust: LearnerTrust,
     pub counters: JournalCounters,
 }
 
@@ -166,6 +175,7 @@ impl Journal {
             bytes: 0,
             pending: BTreeMap::new(),
             watermark: Watermark::new(),
+            trust: LearnerTrust::load(dir, DEFAULT_TRUSTED_LEARNER),
             counters: JournalCounters::default(),
         };
         match Watermark::load(dir) {
@@ -267,10 +277,38 @@ impl Journal {
         Ok(())
     }
 
-    /// Applies the learner's acknowledgement: frees every batch of each run up to its
-    /// highest contiguous sequence number, deletes segments left with none, and moves the
-    /// persisted watermark ([`watermark`]).
+    /// Trusts the learner with node id `learner_id` (default [`DEFAULT_TRUSTED_LEARNER`])
+    /// to delete records ([`trust`]).
+    pub fn trust_learner(&mut self, learner_id: &str) {
+        self.trust = LearnerTrust::load(&self.dir, learner_id);
+    }
+
+    /// Applies the learner's acknowledgement, if it is trusted ([`trust`]): frees every batch
+    /// of each run up to its highest contiguous sequence number, deletes segments left with
+    /// none, and moves the persisted watermark ([`watermark`]).
     pub fn ack(&mut self, ack: &Ack) -> Result<(), JournalError> {
+        let (verdict, new_epoch) = self.trust.judge(ack)?;
+        self.counters.epoch_changes += u64::from(new_epoch);
+        let counter = match verdict {
+            AckVerdict::Trusted => None,
+            AckVerdict::NotDurable | AckVerdict::OtherLearner => {
+                Some(&mut self.counters.untrusted_acks)
+            }
+            AckVerdict::StaleEpoch => Some(&mut self.counters.stale_epoch_acks),
+        };
+        if let Some(n) = counter {
+            *n += 1;
+            if *n == 1 {
+                tracing::warn!(
+                    "journal: an acknowledgement from learner {:?} (epoch {:#x}) deletes \
+                     nothing: {verdict:?}; records stay until the trusted learner holds them \
+                     durably",
+                    ack.learner_id,
+                    ack.epoch
+                );
+            }
+            return Ok(());
+        }
         let mut moved = false;
         for r in &ack.runs {
             if self.segments.iter().any(|s| s.runs.contains(&r.run_id)) {
@@ -386,4 +424,5 @@ mod recovery;
 mod store;
 #[cfg(test)]
 mod tests;
+pub mod trust;
 pub mod watermark;

@@ -47,6 +47,9 @@ fn ack(run_id: u64, hc: u64) -> Ack {
         schema_version: SCHEMA_VERSION,
         fleet: "f".into(),
         worker_id: "pi".into(),
+        learner_id: "learner".into(),
+        epoch: 1,
+        durable: true,
         runs: vec![RunAck {
             run_id,
             highest_contiguous_seq: hc,
@@ -71,7 +74,12 @@ fn everything_survives_a_reopen_and_acks_free_segments() {
     assert_eq!(j.due(Instant::now(), Duration::from_secs(1000)).len(), 40);
     j.ack(&ack(7, 39)).unwrap();
     assert_eq!(j.unacked_batches(), 0);
-    assert_eq!(fs::read_dir(&dir).unwrap().count(), 0);
+    // Only the trusted learner's epoch is left.
+    let left: Vec<_> = fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left, [trust::TRUST_FILE]);
     assert_eq!(j.bytes(), 0);
     fs::remove_dir_all(&dir).unwrap();
 }
@@ -359,5 +367,46 @@ fn an_unreadable_watermark_resends_everything_and_is_counted() {
     assert_eq!(j.counters.unreadable_watermarks, 1);
     assert_eq!(j.counters.settled_batches, 0);
     assert_eq!(j.due(Instant::now(), Duration::ZERO).len(), 3);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `ack(run_id, hc)` as `learner` of `epoch` sends it, durable or not.
+fn ack_from(learner: &str, epoch: u64, durable: bool, run_id: u64, hc: u64) -> Ack {
+    Ack {
+        learner_id: learner.into(),
+        epoch,
+        durable,
+        ..ack(run_id, hc)
+    }
+}
+
+#[test]
+fn only_a_durable_ack_of_the_trusted_learners_newest_epoch_deletes_records() {
+    let dir = tmp("trust");
+    let mut j = filled(&dir, 10);
+    // Not durable, or from another learner: nothing is freed, each is counted.
+    j.ack(&ack_from("learner", 5, false, 1, 9)).unwrap();
+    j.ack(&ack_from("intruder", 5, true, 1, 9)).unwrap();
+    assert_eq!((j.unacked_batches(), j.counters.untrusted_acks), (10, 2));
+    // The trusted learner's durable ack frees what it covers and pins epoch 5.
+    j.ack(&ack_from("learner", 5, true, 1, 3)).unwrap();
+    assert_eq!(j.unacked_batches(), 6);
+    // A newer epoch (the learner lost its state) is adopted and counted...
+    j.ack(&ack_from("learner", 8, true, 1, 5)).unwrap();
+    assert_eq!((j.unacked_batches(), j.counters.epoch_changes), (4, 1));
+    // ...and from then on the older one deletes nothing, across a restart too.
+    j.ack(&ack_from("learner", 5, true, 1, 9)).unwrap();
+    assert_eq!((j.unacked_batches(), j.counters.stale_epoch_acks), (4, 1));
+    drop(j);
+    let mut j = Journal::open(&dir, 1 << 20, 1 << 16, true).unwrap();
+    assert_eq!(j.unacked_batches(), 4);
+    j.ack(&ack_from("learner", 5, true, 1, 9)).unwrap();
+    assert_eq!((j.unacked_batches(), j.counters.stale_epoch_acks), (4, 1));
+    // Another trusted learner id is a different trust: its first durable ack is taken.
+    j.trust_learner("learner-b");
+    j.ack(&ack_from("learner", 8, true, 1, 9)).unwrap();
+    assert_eq!(j.unacked_batches(), 4);
+    j.ack(&ack_from("learner-b", 2, true, 1, 9)).unwrap();
+    assert_eq!(j.unacked_batches(), 0);
     fs::remove_dir_all(&dir).unwrap();
 }

@@ -2,7 +2,7 @@
 //! listens on a free loopback port and timestamps its puts (Zenoh HLC, for the policy
 //! latency), with the bench's ack and stats cadences.
 
-use crate::{BenchArgs, FLEET, LEARNER_ID};
+use crate::{FLEET, LEARNER_ID};
 use anyhow::Context;
 use keyexprs::runtime::{free_port, ChildProc, ZenohArgs};
 use std::path::Path;
@@ -13,8 +13,15 @@ pub struct LearnerChild {
     pub endpoint: String,
 }
 
-/// Spawns the learner child, its files in `dir`, stopping itself after `backstop_s`.
-pub fn spawn_learner(a: &BenchArgs, dir: &Path, backstop_s: f64) -> anyhow::Result<LearnerChild> {
+/// Spawns the learner child, its files in `dir`, stopping itself after `backstop_s`,
+/// acknowledging every `ack_interval_ms`, with `extra` arguments (`--ephemeral` for the
+/// phases that measure ingestion alone).
+pub fn spawn_learner(
+    dir: &Path,
+    backstop_s: f64,
+    ack_interval_ms: u64,
+    extra: &[&str],
+) -> anyhow::Result<LearnerChild> {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let config = dir.join("learner-zenoh.json5");
     std::fs::write(
@@ -35,7 +42,7 @@ pub fn spawn_learner(a: &BenchArgs, dir: &Path, backstop_s: f64) -> anyhow::Resu
             "--id",
             LEARNER_ID,
             "--ack-interval-ms",
-            &a.ack_interval_ms.to_string(),
+            &ack_interval_ms.to_string(),
             "--stats-interval-ms",
             "250",
             "--duration",
@@ -43,6 +50,7 @@ pub fn spawn_learner(a: &BenchArgs, dir: &Path, backstop_s: f64) -> anyhow::Resu
         ]
         .map(str::to_owned),
     );
+    args.extend(extra.iter().map(|s| s.to_string()));
     let exe = std::env::current_exe().context("locating this binary")?;
     let proc = ChildProc::spawn(LEARNER_ID, &exe, &args, dir)?;
     Ok(LearnerChild { proc, endpoint })

@@ -56,7 +56,7 @@ pub async fn hostile_flood(
     let LearnerChild {
         proc: mut child,
         endpoint,
-    } = spawn_learner(a, dir, backstop)?;
+    } = spawn_learner(dir, backstop, a.ack_interval_ms, &["--ephemeral"])?;
     let probe = Arc::new(Probe::new());
     let workers = open_workers(1, &endpoint, a.batch, env_hash, &probe).await?;
     let legit = workers[0].clone();

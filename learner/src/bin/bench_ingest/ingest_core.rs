@@ -37,7 +37,7 @@ pub fn ingest_core(batch: usize, seconds: f64) -> anyhow::Result<CoreRates> {
 /// [`POOL_BATCHES`] batches of `n` valid transitions of `spec` that walk every state, action
 /// and outcome (strides prime to each count), each with a relocation of a few centimetres
 /// and no wall contact.
-fn relocation_batches(spec: &EnvSpec, n: usize) -> Vec<PackedTransitions<'static>> {
+pub fn relocation_batches(spec: &EnvSpec, n: usize) -> Vec<PackedTransitions<'static>> {
     let ram = *spec.ram.spec();
     let mut i = 0usize;
     (0..POOL_BATCHES)

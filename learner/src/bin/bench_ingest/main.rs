@@ -11,13 +11,16 @@
 //!    fed by `--workers` Zenoh sessions (`workers`);
 //! 3. `raw`: the same workers, unthrottled, to a child that only counts;
 //! 4. `flood`: a fresh learner child, one legitimate worker, and one hostile session
-//!    putting `--flood` well-formed batches of fresh run ids and worker ids.
+//!    putting `--flood` well-formed batches of fresh run ids and worker ids;
+//! 5. `durability`: a durable learner child on the snake at `--snake-rate`, and the bytes it
+//!    writes per hour.
 //!
 //! The children's stdout and stderr go to files in a temporary directory, removed at the end.
 //!
 //! Prints a table; `--json PATH` writes one JSON object.
 
 mod child;
+mod durability;
 mod flood;
 mod host;
 mod ingest_core;
@@ -29,6 +32,7 @@ mod workers;
 use agents::envs::EnvArgs;
 use anyhow::ensure;
 use clap::{Args, Parser, Subcommand};
+use durability::durability;
 use flood::{hostile_flood, RSS_GROWTH_BOUND_MB};
 use host::TempDir;
 use learner::LearnerArgs;
@@ -108,6 +112,13 @@ pub struct BenchArgs {
     /// first half each of a fresh worker id too).
     #[arg(long, default_value_t = 1_000_000)]
     pub flood: u64,
+    /// Snake transitions a second in the durability phase (3000: about eight cores of snake
+    /// sim workers, at the ~380 transitions/s per core that `bench-sim` measures).
+    #[arg(long, default_value_t = 3000.0)]
+    pub snake_rate: f64,
+    /// Length of the durability measurement, seconds.
+    #[arg(long, default_value_t = 20.0)]
+    pub durability_seconds: f64,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -132,7 +143,11 @@ fn main() -> anyhow::Result<()> {
 /// Runs the three phases, prints the table and writes the JSON.
 async fn bench(a: BenchArgs) -> anyhow::Result<()> {
     ensure!(
-        a.minutes > 0.0 && a.raw_seconds > 0.0 && a.core_seconds > 0.0,
+        a.minutes > 0.0
+            && a.raw_seconds > 0.0
+            && a.core_seconds > 0.0
+            && a.durability_seconds > 0.0
+            && a.snake_rate > 0.0,
         "durations must be positive"
     );
     ensure!(
@@ -144,25 +159,30 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir.0)?;
     let bytes = payload_bytes(a.batch, env_hash)?;
     eprintln!(
-        "[1/4] ingest core: Ingestor::ingest in this process, {:.1} s",
+        "[1/5] ingest core: Ingestor::ingest in this process, {:.1} s",
         a.core_seconds
     );
     let core = tokio::task::block_in_place(|| ingest_core::ingest_core(a.batch, a.core_seconds))?;
     eprintln!(
-        "[2/4] learner soak: {} workers -> learner child (sc_rmax), {:.2} min after {:.1} s warm-up",
+        "[2/5] learner soak: {} workers -> learner child (sc_rmax), {:.2} min after {:.1} s warm-up",
         a.workers, a.minutes, a.warmup_seconds
     );
     let soak = learner_soak(&a, env_hash, &dir.0).await?;
     eprintln!(
-        "[3/4] raw zenoh: {} workers -> counting sink, {:.1} s",
+        "[3/5] raw zenoh: {} workers -> counting sink, {:.1} s",
         a.workers, a.raw_seconds
     );
     let raw = raw_zenoh(&a, env_hash, &dir.0).await?;
     eprintln!(
-        "[4/4] hostile flood: {} batches of fresh run and worker ids beside one worker",
+        "[4/5] hostile flood: {} batches of fresh run and worker ids beside one worker",
         a.flood
     );
     let fl = hostile_flood(&a, env_hash, &dir.0).await?;
+    eprintln!(
+        "[5/5] durability: a durable learner on the snake at {:.0} transitions/s, {:.0} s",
+        a.snake_rate, a.durability_seconds
+    );
+    let du = durability(&a, &dir.0).await?;
 
     let raw_tps = raw.messages_per_s * a.batch as f64;
     let ratio = soak.transitions_per_s / raw_tps;
@@ -282,6 +302,24 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
                 fl.end.forgotten_runs
             ),
         ),
+        (
+            "durability (snake)",
+            format!(
+                "{:.1} MB/hour written at {:.0} transitions/s ({:.1} B a transition)",
+                du.bytes_per_hour / 1e6,
+                du.transitions as f64 / du.window_s,
+                du.bytes_written as f64 / du.transitions.max(1) as f64
+            ),
+        ),
+        (
+            "  whole state every 500 ms",
+            format!(
+                "{:.1} MB/hour (snapshot {:.2} MB): {:.0}x more",
+                du.whole_state_bytes_per_hour / 1e6,
+                du.snapshot_bytes as f64 / 1e6,
+                du.whole_state_bytes_per_hour / du.bytes_per_hour
+            ),
+        ),
     ];
     for (k, v) in &rows {
         println!("{k:<28} {v}");
@@ -310,6 +348,16 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "retired_runs": fl.end.retired_runs,
         "forgotten_runs": fl.end.forgotten_runs,
         "sim_transitions": fl.end.sim_transitions,
+    });
+    let durability_out = json!({
+        "window_s": du.window_s,
+        "snake_rate": a.snake_rate,
+        "transitions": du.transitions,
+        "bytes_written": du.bytes_written,
+        "bytes_per_hour": du.bytes_per_hour,
+        "snapshot_bytes": du.snapshot_bytes,
+        "whole_state_every_500ms_bytes_per_hour": du.whole_state_bytes_per_hour,
+        "whole_state_over_measured": du.whole_state_bytes_per_hour / du.bytes_per_hour,
     });
     let out = json!({
         "transitions_per_s": soak.transitions_per_s,
@@ -342,7 +390,8 @@ async fn bench(a: BenchArgs) -> anyhow::Result<()> {
         "window_batches": a.window,
         "ack_interval_ms": a.ack_interval_ms,
         "flood": flood_out,
-        "what": "transitions_per_s: sim transitions folded by the real learner node (child process, sc_rmax on the 16x16 grid, EM + planning on the default cadence) per second of its uptime after the warm-up, fed over loopback Zenoh by `workers` peer sessions publishing TransitionBatch payloads of `batch_transitions` with ack-window flow control; raw_zenoh_*: the same payloads unthrottled to a child whose subscriber only counts; latency: Zenoh HLC timestamp of the learner's policy put to decode at each worker, during the soak; rss: learner child VmRSS (MiB) before load (idle), after the warm-up (start), at the end of the soak (end), max over the soak; ingest_core: Ingestor::ingest alone in-process on 1024 fresh payloads per round, of grid transitions; ingest_core_relocations: the same on uniformly drawn snake transitions, each with a relocation whose moments are folded too; flood: a fresh learner child beside one legitimate worker (window-flow-controlled) while a hostile session puts flood_batches one-transition batches, each of a fresh run id, the first half each of a fresh worker id too, the second half from 512 of those ids; rss growth = max over the flood minus before it; legit rates from the worker's contiguous acks over 3 s before the flood and over the flood",
+        "durability": durability_out,
+        "what": "transitions_per_s: sim transitions folded by the real learner node (child process, sc_rmax on the 16x16 grid, EM + planning on the default cadence) per second of its uptime after the warm-up, fed over loopback Zenoh by `workers` peer sessions publishing TransitionBatch payloads of `batch_transitions` with ack-window flow control; raw_zenoh_*: the same payloads unthrottled to a child whose subscriber only counts; latency: Zenoh HLC timestamp of the learner's policy put to decode at each worker, during the soak; rss: learner child VmRSS (MiB) before load (idle), after the warm-up (start), at the end of the soak (end), max over the soak; ingest_core: Ingestor::ingest alone in-process on 1024 fresh payloads per round, of grid transitions; ingest_core_relocations: the same on uniformly drawn snake transitions, each with a relocation whose moments are folded too; flood: a fresh learner child beside one legitimate worker (window-flow-controlled) while a hostile session puts flood_batches one-transition batches, each of a fresh run id, the first half each of a fresh worker id too, the second half from 512 of those ids; rss growth = max over the flood minus before it; legit rates from the worker's contiguous acks over 3 s before the flood and over the flood; durability: a durable learner child (state dir in a temp dir, 500 ms ack cadence) on the snake fed snake_rate transitions/s with relocations by one worker for window_s, bytes_written from its stats (snapshots + ingest log), per hour; whole_state_every_500ms: its snapshot's size twice a second, what writing the whole state at every round costs",
     });
     if let Some(path) = &a.json {
         if let Some(parent) = path.parent() {

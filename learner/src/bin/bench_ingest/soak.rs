@@ -56,7 +56,7 @@ pub async fn learner_soak(a: &BenchArgs, env_hash: u64, dir: &Path) -> anyhow::R
     let LearnerChild {
         proc: mut child,
         endpoint,
-    } = spawn_learner(a, dir, backstop)?;
+    } = spawn_learner(dir, backstop, a.ack_interval_ms, &["--ephemeral"])?;
     let probe = Arc::new(Probe::new());
     let workers = open_workers(a.workers, &endpoint, a.batch, env_hash, &probe).await?;
     let monitor = &workers[0].session;

@@ -60,11 +60,12 @@ pub struct Worker {
 }
 
 impl Worker {
-    /// Opens worker `index`'s session to `endpoint` and subscribes to its acks and the policy.
-    async fn open(
+    /// Opens worker `index`'s session to `endpoint`, publishing batches of `pool` in turn,
+    /// and subscribes to its acks and the policy.
+    pub async fn open(
         index: usize,
         endpoint: &str,
-        batch: usize,
+        pool: Vec<PackedTransitions<'static>>,
         env_hash: u64,
         probe: &Arc<Probe>,
     ) -> anyhow::Result<Worker> {
@@ -120,7 +121,7 @@ impl Worker {
                 .map_err(anyhow::Error::from_boxed)?
         };
         Ok(Worker {
-            pool: grid_batches(index as u64, batch)?,
+            pool,
             id,
             session,
             run_id,
@@ -137,8 +138,14 @@ impl Worker {
     }
 
     /// Publishes batches until `probe.stop`, keeping at most `window` unacknowledged ones in
-    /// flight when given. Returns the transitions published.
-    fn publish(&self, window: Option<u64>, probe: &Probe) -> anyhow::Result<u64> {
+    /// flight when given, and at most `pace` transitions a second when given. Returns the
+    /// transitions published.
+    pub fn publish(
+        &self,
+        window: Option<u64>,
+        pace: Option<f64>,
+        probe: &Probe,
+    ) -> anyhow::Result<u64> {
         let keys = FleetKeys::new(FLEET)?;
         let publisher = self
             .session
@@ -169,9 +176,11 @@ impl Worker {
             run_id: self.run_id,
         };
         let (mut seq, mut sent) = (0u64, 0u64);
+        let started = Instant::now();
         while !probe.stop.load(Ordering::Acquire) {
             let acked = self.acked_next.load(Ordering::Acquire);
-            if window.is_some_and(|w| seq >= acked + w) {
+            let early = pace.is_some_and(|p| sent as f64 > p * started.elapsed().as_secs_f64());
+            if early || window.is_some_and(|w| seq >= acked + w) {
                 std::thread::sleep(Duration::from_micros(200));
                 continue;
             }
@@ -222,8 +231,9 @@ pub async fn open_workers(
 ) -> anyhow::Result<Vec<Arc<Worker>>> {
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
+        let pool = grid_batches(i as u64, batch)?;
         out.push(Arc::new(
-            Worker::open(i, endpoint, batch, env_hash, probe).await?,
+            Worker::open(i, endpoint, pool, env_hash, probe).await?,
         ));
     }
     Ok(out)
@@ -239,7 +249,7 @@ pub fn start_publishing(
         .iter()
         .map(|w| {
             let (w, probe) = (w.clone(), probe.clone());
-            std::thread::spawn(move || w.publish(window, &probe))
+            std::thread::spawn(move || w.publish(window, None, &probe))
         })
         .collect()
 }
