@@ -144,6 +144,16 @@ pub struct JournalStats {
     pub upgraded_batches: u64,
     /// Times the bound stopped the robot from taking a new sample.
     pub full_stops: u64,
+    /// Acknowledgements that deleted nothing: not durable, or from another learner than
+    /// the trusted one.
+    #[serde(default)]
+    pub untrusted_acks: u64,
+    /// Acknowledgements of an epoch older than the trusted learner's newest.
+    #[serde(default)]
+    pub stale_epoch_acks: u64,
+    /// Times the trusted learner came back with a new epoch.
+    #[serde(default)]
+    pub epoch_changes: u64,
 }
 
 /// The robot bridge's stats on `stats/robot/<id>`.

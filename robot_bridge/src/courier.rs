@@ -230,6 +230,9 @@ impl Context {
                 quarantined_segments: c.quarantined_segments,
                 upgraded_batches: c.upgraded_batches,
                 full_stops: st.safety.journal_full_stops,
+                untrusted_acks: c.untrusted_acks,
+                stale_epoch_acks: c.stale_epoch_acks,
+                epoch_changes: c.epoch_changes,
             },
             bad_inputs: self.inputs.bad_inputs.load(Ordering::Acquire) + sent.bad_acks,
         }

@@ -25,10 +25,13 @@ use zenoh::{Session, Wait};
 
 /// Worker ids the second half of the flood reuses (each with fresh runs).
 pub const REUSED_IDS: u64 = 512;
-/// The stated bound on the learner's RSS growth over the flood, MiB: its per-sender state is
-/// bounded (`learner::MAX_SIM_WORKERS` books of `learner::MAX_OPEN_RUNS` open and
-/// `learner::MAX_RETIRED_RUNS` retired runs), and so is its ingest queue.
-pub const RSS_GROWTH_BOUND_MB: f64 = 64.0;
+/// The stated bound on the learner's RSS growth over the flood, MiB. Its per-sender state is
+/// a few MiB at most (`learner::MAX_SIM_WORKERS` books of at most `learner::MAX_OPEN_RUNS`
+/// open and `learner::MAX_RETIRED_RUNS` retired runs), its ingest queue at most 64 MiB of
+/// charged bytes. What the learner grows by beyond its state scales with the ack cadence
+/// (acks to a thousand flood workers every 5 ms here; the learner's default is 500 ms), so
+/// the bound leaves room for the allocator and Zenoh's buffers.
+pub const RSS_GROWTH_BOUND_MB: f64 = 96.0;
 /// How long the legitimate rate is measured before the flood.
 const BASELINE: Duration = Duration::from_secs(3);
 
