@@ -5,9 +5,9 @@
 //! |---|---|---|
 //! | learner | `policy`, `ack/*`, `stats/learner/<id>` | `transitions/**`, `stats/**`; answers `policy/latest` |
 //! | sim | `transitions/sim/<id>`, `stats/sim/<id>` | `policy`, `ack/<id>`; asks `policy/latest` |
-//! | robot | `transitions/real/<id>`, `stats/robot/<id>` | `policy`, `ack/<id>`, `cmd/estop`, `pose/<id>`; asks `policy/latest` |
+//! | robot | `transitions/real/<id>`, `stats/robot/<id>` | `policy`, `ack/<id>`, `cmd/estop/*`, `pose/<id>`; asks `policy/latest` |
 //! | pose | `pose/*` (motion capture) | nothing |
-//! | operator | `cmd/estop` | what a watcher reads |
+//! | operator | `cmd/estop/<id>` (the key names who) | what a watcher reads |
 //! | watcher | nothing | everything of the fleet but the e-stop |
 //!
 //! Every key is under `snake/<fleet>/v1/`, and each node announces only its own
@@ -212,7 +212,7 @@ impl Roster {
                 &["put"],
                 "egress",
                 "deny",
-                vec![k.estop()],
+                vec![k.all_estops()],
             ),
         ];
         let (mut subjects, mut policies) = (Vec::new(), Vec::new());
@@ -257,10 +257,10 @@ impl Roster {
             ),
             NodeRole::Robot => (
                 vec![k.transitions(Source::Real, id)?, k.stats(Role::Robot, id)?],
-                vec![k.policy(), k.ack(id)?, k.estop(), k.pose(id)?],
+                vec![k.policy(), k.ack(id)?, k.all_estops(), k.pose(id)?],
             ),
             NodeRole::Pose => (vec![k.all_poses()], vec![]),
-            NodeRole::Operator => (vec![k.estop()], vec![k.all()]),
+            NodeRole::Operator => (vec![k.estop(id)?], vec![k.all()]),
             NodeRole::Watcher => (vec![], vec![k.all()]),
         };
         let name = |what: &str| format!("{id}:{what}");
@@ -426,7 +426,7 @@ mod tests {
             ]
         );
         assert_eq!(puts(&acl, "mocap"), ["snake/lab/v1/pose/*"]);
-        assert_eq!(puts(&acl, "operator"), ["snake/lab/v1/cmd/estop"]);
+        assert_eq!(puts(&acl, "operator"), ["snake/lab/v1/cmd/estop/operator"]);
         assert!(puts(&acl, "watcher").is_empty());
         let text = acl.to_string();
         assert!(

@@ -83,10 +83,13 @@ async fn the_acl_keeps_each_node_to_its_own_keys() {
     let control = session_as(&endpoint, "control", creds.password("control")).await;
     let robot = session_as(&endpoint, "pi", creds.password("pi")).await;
     let operator = session_as(&endpoint, "operator", creds.password("operator")).await;
-    let robot_sub = robot.declare_subscriber(keys.estop()).await.unwrap();
+    let robot_sub = robot.declare_subscriber(keys.all_estops()).await.unwrap();
     // Another session: a session's own puts reach its own subscribers without the router.
     let watcher2 = session_as(&endpoint, "watcher", creds.password("watcher")).await;
-    let watcher_sub = watcher2.declare_subscriber(keys.estop()).await.unwrap();
+    let watcher_sub = watcher2
+        .declare_subscriber(keys.all_estops())
+        .await
+        .unwrap();
     // The robot's acks: the robot is handed them, a sim worker is not.
     let robot_acks = robot.declare_subscriber(keys.ack("pi").unwrap()).await;
     let spy_acks = control.declare_subscriber(keys.ack("pi").unwrap()).await;
@@ -120,7 +123,7 @@ async fn the_acl_keeps_each_node_to_its_own_keys() {
     // The robot's own batch, which the learner acknowledges on ack/pi.
     put_forged_batch(&robot, FLEET, Source::Real, "pi").await;
 
-    // The e-stop reaches a robot only, and only from an operator.
+    // The e-stop reaches a robot only, and only from an operator on its own key.
     let estop = serde_json::to_vec(&EStop {
         schema_version: SCHEMA_VERSION,
         engage: true,
@@ -129,14 +132,28 @@ async fn the_acl_keeps_each_node_to_its_own_keys() {
         by: "test".into(),
     })
     .unwrap();
-    control.put(keys.estop(), estop.clone()).await.unwrap();
-    c.session.put(keys.estop(), estop.clone()).await.unwrap();
+    control
+        .put(keys.estop("control").unwrap(), estop.clone())
+        .await
+        .unwrap();
+    c.session
+        .put(keys.estop("test").unwrap(), estop.clone())
+        .await
+        .unwrap();
+    // The operator on another operator's key: it may not speak for them.
+    operator
+        .put(keys.estop("alice").unwrap(), estop.clone())
+        .await
+        .unwrap();
     assert_eq!(
         count_received(&robot_sub, Duration::from_millis(1000)).await,
         0,
-        "an e-stop from a non-operator reached the robot"
+        "an e-stop from a non-operator, or on another operator's key, reached the robot"
     );
-    operator.put(keys.estop(), estop).await.unwrap();
+    operator
+        .put(keys.estop("operator").unwrap(), estop)
+        .await
+        .unwrap();
     assert_eq!(
         count_received(&robot_sub, Duration::from_millis(1000)).await,
         1

@@ -7,7 +7,7 @@
 //! snake/<fleet>/v1/stats/<role>/<id>                    stats (JSON)
 //! snake/<fleet>/v1/alive/<role>/<id>                    liveliness tokens
 //! snake/<fleet>/v1/ack/<worker_id>                      Ack (postcard)
-//! snake/<fleet>/v1/cmd/estop                            EStop (JSON): engage or release
+//! snake/<fleet>/v1/cmd/estop/<operator>                 EStop (JSON): engage or release
 //! snake/<fleet>/v1/pose/<robot>                         PoseMsg (JSON), from localisation
 //! ```
 
@@ -233,9 +233,30 @@ impl FleetKeys {
 
 /// The robot's keys.
 impl FleetKeys {
-    /// `snake/<fleet>/v1/cmd/estop`.
-    pub fn estop(&self) -> String {
-        format!("{ROOT}/{}/{KEY_VERSION}/cmd/estop", self.fleet())
+    /// `snake/<fleet>/v1/cmd/estop/<operator>`: the key names who sends the e-stop (the ACL
+    /// lets each operator put only on its own).
+    pub fn estop(&self, operator: &str) -> Result<String, BadName> {
+        check_segment("operator id", operator)?;
+        Ok(format!("{}/cmd/estop/{operator}", self.base))
+    }
+
+    /// `snake/<fleet>/v1/cmd/estop/*`: every operator's e-stop.
+    pub fn all_estops(&self) -> String {
+        format!("{}/cmd/estop/*", self.base)
+    }
+
+    /// The operator an e-stop key `snake/<fleet>/v1/cmd/estop/<operator>` names.
+    pub fn estop_sender(key: &str) -> Option<&str> {
+        let mut parts = key.split('/');
+        let (root, fleet, version) = (parts.next()?, parts.next()?, parts.next()?);
+        let (cmd, estop, operator) = (parts.next()?, parts.next()?, parts.next()?);
+        let well_formed = root == ROOT
+            && version == KEY_VERSION
+            && (cmd, estop) == ("cmd", "estop")
+            && parts.next().is_none()
+            && check_segment("fleet", fleet).is_ok()
+            && check_segment("operator id", operator).is_ok();
+        well_formed.then_some(operator)
     }
 
     /// `snake/<fleet>/v1/pose/*`: every robot's pose.

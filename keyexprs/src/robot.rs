@@ -2,7 +2,7 @@
 //! localisation, and the robot bridge's stats.
 //!
 //! ```text
-//! snake/<fleet>/v1/cmd/estop          EStop (JSON): engage or release the fleet's e-stop
+//! snake/<fleet>/v1/cmd/estop/<op>     EStop (JSON): engage or release; the key names the operator
 //! snake/<fleet>/v1/pose/<robot>       PoseMsg (JSON): the robot's pose from localisation
 //! snake/<fleet>/v1/stats/robot/<id>   BridgeStats (JSON)
 //! ```
@@ -32,7 +32,9 @@ pub struct EStop {
     /// well-formed e-stop for another robot.
     #[serde(default)]
     pub robot: Option<String>,
-    /// Who sent it (the operator), for the log and the robot's latch.
+    /// Who sent it (the operator), for the log and the robot's latch. It must be the
+    /// operator its key names (`cmd/estop/<operator>`): a release that claims another is
+    /// refused.
     #[serde(default)]
     pub by: String,
 }
@@ -194,7 +196,21 @@ mod tests {
     #[test]
     fn robot_keys_follow_the_contract() {
         let k = FleetKeys::new("lab").unwrap();
-        assert_eq!(k.estop(), "snake/lab/v1/cmd/estop");
+        assert_eq!(k.estop("alice").unwrap(), "snake/lab/v1/cmd/estop/alice");
+        assert_eq!(k.all_estops(), "snake/lab/v1/cmd/estop/*");
+        assert_eq!(
+            FleetKeys::estop_sender("snake/lab/v1/cmd/estop/alice"),
+            Some("alice")
+        );
+        for bad in [
+            "snake/lab/v1/cmd/estop",
+            "snake/lab/v1/cmd/estop/a/b",
+            "snake/lab/v1/cmd/pose/alice",
+            "snake/lab/v2/cmd/estop/alice",
+        ] {
+            assert_eq!(FleetKeys::estop_sender(bad), None, "{bad}");
+        }
+        assert!(k.estop("a/b").is_err());
         assert_eq!(k.pose("pi-1").unwrap(), "snake/lab/v1/pose/pi-1");
         assert!(k.pose("a/b").is_err());
     }

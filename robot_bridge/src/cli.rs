@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 /// Drives the snake's valves at 60 Hz on the learner's latest policy and streams every real
-/// transition, journaled on disk until acknowledged. E-stop: `snake/<fleet>/v1/cmd/estop`,
+/// transition, journaled on disk until acknowledged. E-stop: `snake/<fleet>/v1/cmd/estop/<operator>`,
 /// SIGUSR1 (SIGUSR2 releases) or the config's e-stop file.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BridgeArgs {

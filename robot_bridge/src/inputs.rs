@@ -284,21 +284,30 @@ pub(crate) async fn listen(
         let (inputs, id) = (inputs.clone(), cfg.id.clone());
         subscribers.push(
             session
-                .declare_subscriber(keys.estop())
-                // Fail safe: only a well-formed release of the current schema releases;
-                // anything else on the e-stop key (another schema, unreadable) engages. A
-                // well-formed e-stop for another robot is not ours.
+                .declare_subscriber(keys.all_estops())
+                // Fail safe: only a well-formed release of the current schema, from the
+                // operator its key names, releases; anything else on an e-stop key (another
+                // schema, unreadable, a key that names nobody) engages. A well-formed e-stop
+                // for another robot is not ours. The key, not the payload, says who.
                 .callback(move |s| match from_json::<EStop>(&s.payload().to_bytes()) {
                     Ok(e) if e.schema_version == SCHEMA_VERSION => {
                         if e.robot.as_ref().is_some_and(|r| *r != id) {
                             return;
                         }
-                        tracing::warn!(engage = e.engage, by = ?e.by, reason = ?e.reason, "remote e-stop");
+                        let operator = FleetKeys::estop_sender(s.key_expr().as_str());
+                        let who = operator.unwrap_or("?");
+                        tracing::warn!(engage = e.engage, by = ?who, claimed = ?e.by, reason = ?e.reason, "remote e-stop");
                         if e.engage {
-                            let record = LatchRecord::now("key", &e.by, &e.reason);
+                            let record = LatchRecord::now("key", who, &e.reason);
                             inputs.engage_estop(&inputs.estop_remote, record);
+                        } else if operator.is_some_and(|o| e.by.is_empty() || e.by == o) {
+                            inputs.release_estop(&inputs.estop_remote, &format!("key, by {who:?}"));
                         } else {
-                            inputs.release_estop(&inputs.estop_remote, &format!("key, by {:?}", e.by));
+                            inputs.bad_input(&format!(
+                                "an e-stop release on {:?} claims to be by {:?}: refused",
+                                s.key_expr().as_str(),
+                                e.by
+                            ));
                         }
                     }
                     other => {

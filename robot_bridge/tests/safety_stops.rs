@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 const PERIOD: Duration = Duration::from_micros(16_667);
 
-/// The JSON `cmd/estop` message that engages or releases the e-stop.
+/// The JSON message on `cmd/estop/test` that engages or releases the e-stop.
 fn estop(engage: bool) -> Vec<u8> {
     serde_json::to_vec(&EStop {
         schema_version: SCHEMA_VERSION,
@@ -52,7 +52,10 @@ async fn estop_vents_within_one_period() {
     cfg.estop_file = Some(estop_file.clone());
     let (bridge, operator) = bridge_and_peer(fleet, cfg).await;
     let keys = FleetKeys::new(fleet).unwrap();
-    let publisher = operator.declare_publisher(keys.estop()).await.unwrap();
+    let publisher = operator
+        .declare_publisher(keys.estop("test").unwrap())
+        .await
+        .unwrap();
     let probe = bridge.probe().unwrap().clone();
     bridge.inputs().offer_policy(policy(fleet, 1));
     tokio::time::sleep(Duration::from_millis(500)).await;
@@ -204,7 +207,10 @@ async fn an_estop_of_another_schema_or_unreadable_engages_and_never_releases() {
     let fleet = "estop-schema";
     let (bridge, operator) = bridge_and_peer(fleet, config("estop-schema")).await;
     let keys = FleetKeys::new(fleet).unwrap();
-    let publisher = operator.declare_publisher(keys.estop()).await.unwrap();
+    let publisher = operator
+        .declare_publisher(keys.estop("test").unwrap())
+        .await
+        .unwrap();
     bridge.inputs().offer_policy(policy(fleet, 1));
     let acting = || bridge.status().safety.state == SafetyState::Acting;
     let stopped = || bridge.status().safety.state == SafetyState::EstopRemote;
@@ -220,6 +226,18 @@ async fn an_estop_of_another_schema_or_unreadable_engages_and_never_releases() {
     publisher.put(old(false)).await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert!(stopped(), "an old-schema release released the robot");
+    // The key names who releases: a release on test's key that claims another does not.
+    let mut forged: EStop = serde_json::from_slice(&estop(false)).unwrap();
+    forged.by = "mallory".into();
+    publisher
+        .put(serde_json::to_vec(&forged).unwrap())
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(
+        stopped(),
+        "a release claiming another operator released the robot"
+    );
     publisher.put(estop(false)).await.unwrap();
     wait_for("the current release", Duration::from_secs(2), acting).await;
     publisher.put(b"\x00garbage".to_vec()).await.unwrap();
@@ -230,6 +248,6 @@ async fn an_estop_of_another_schema_or_unreadable_engages_and_never_releases() {
     )
     .await;
     let s = bridge.shutdown().await.unwrap();
-    assert!(s.stats.bad_inputs >= 3, "{}", s.stats.bad_inputs);
+    assert!(s.stats.bad_inputs >= 4, "{}", s.stats.bad_inputs);
     operator.close().await.unwrap();
 }

@@ -1,8 +1,9 @@
-//! `snakectl estop engage|release --robot R`: sends an e-stop on `cmd/estop` (express, at
+//! `snakectl estop engage|release --robot R`: sends an e-stop on `cmd/estop/<by>` (express, at
 //! real-time priority, blocking on congestion) and re-sends it until the robot's own stats
 //! report it, so a command that reached no robot fails instead of passing silently. The
 //! robot latches an engaged e-stop across its restarts (`robot_bridge::latch`); only a
-//! release clears it. The access-control list lets only operators put `cmd/estop`.
+//! release clears it. The access-control list lets each operator put only on its own `cmd/estop/<id>`: the
+//! key says who released, whatever the message claims.
 
 use keyexprs::runtime::{print_summary, wait_for_stop, ZenohArgs};
 use keyexprs::{
@@ -31,7 +32,9 @@ pub struct EStopArgs {
     /// The robot.
     #[arg(long)]
     pub robot: String,
-    /// Who sends it, for the robot's log and latch [default: $USER].
+    /// Who sends it: your operator id. It is the key the e-stop goes on
+    /// (`cmd/estop/<by>`), which the ACL lets only that operator put on, and what the
+    /// robot's log and latch record [default: $USER, else `operator`].
     #[arg(long)]
     pub by: Option<String>,
     /// Why, for the robot's log and latch.
@@ -77,6 +80,8 @@ pub(super) async fn run(cmd: &EStopCommand) -> anyhow::Result<()> {
         .clone()
         .or_else(|| std::env::var("USER").ok())
         .unwrap_or_else(|| "operator".into());
+    let keys = FleetKeys::new(&args.zenoh.fleet)?;
+    let key = keys.estop(&by)?;
     let msg = to_json(&EStop {
         schema_version: SCHEMA_VERSION,
         engage,
@@ -85,9 +90,8 @@ pub(super) async fn run(cmd: &EStopCommand) -> anyhow::Result<()> {
         by,
     })?;
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
-    let keys = FleetKeys::new(&args.zenoh.fleet)?;
     let publisher = session
-        .declare_publisher(keys.estop())
+        .declare_publisher(key)
         .congestion_control(CongestionControl::Block)
         .priority(Priority::RealTime)
         .express(true)

@@ -4,7 +4,7 @@ use clap::Parser;
 use robot_bridge::cli::BridgeArgs;
 
 /// Drives the snake's valves at 60 Hz on the learner's latest policy and streams every real
-/// transition, journaled on disk until acknowledged. E-stop: `snake/<fleet>/v1/cmd/estop`,
+/// transition, journaled on disk until acknowledged. E-stop: `snake/<fleet>/v1/cmd/estop/<operator>`,
 /// SIGUSR1 (SIGUSR2 releases) or the config's e-stop file.
 #[derive(Parser)]
 #[command(name = "robot-bridge", version, about)]
