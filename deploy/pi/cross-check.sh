@@ -49,8 +49,10 @@ trap cleanup EXIT
 PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 EP="tcp/127.0.0.1:$PORT"
 FLEET=cross
+# Durable (the bridge deletes journal records only on durable acks), its state in $WORK.
 target/release/learner --fleet $FLEET --env snake --listen "$EP" --publish-interval-ms 100 \
-  --ack-interval-ms 200 --duration 60 >"$WORK/learner.out" 2>"$WORK/learner.err" &
+  --ack-interval-ms 200 --duration 60 --state-dir "$WORK/learner-state" \
+  >"$WORK/learner.out" 2>"$WORK/learner.err" &
 PIDS+=($!)
 disown $!
 sleep 1
