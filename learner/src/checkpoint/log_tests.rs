@@ -2,6 +2,7 @@
 //! between appending and a snapshot, and a replay that gives back the acknowledged state.
 
 use super::log;
+use super::tests::scratch;
 use super::{Checkpoint, StateStore};
 use crate::ingest::{IngestConfig, IngestOutcome, Ingestor};
 use agents::model::{RamSpec, Transition};
@@ -11,12 +12,19 @@ use std::path::{Path, PathBuf};
 
 const KEY: &str = "snake/f/v1/transitions/sim/w0";
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ingest-log-{name}-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    dir.join("learner.ckpt")
-}
+/// A state of 20 000 cells: its snapshot dwarfs a round of small batches.
+const LARGE: RamSpec = RamSpec {
+    n_states: 1000,
+    n_actions: 4,
+    n_outcomes: 5,
+};
+
+/// A state of 8 cells: a round of batches outgrows its snapshot.
+const SMALL: RamSpec = RamSpec {
+    n_states: 2,
+    n_actions: 2,
+    n_outcomes: 2,
+};
 
 fn config(spec: RamSpec) -> IngestConfig {
     IngestConfig {
@@ -66,6 +74,14 @@ fn resume(path: &Path, spec: RamSpec) -> (Ingestor, u64) {
     (Ingestor::resume(config(spec), c.ingest).unwrap(), c.version)
 }
 
+/// A fresh learner state at a new scratch checkpoint `name`, and its store.
+fn fresh(name: &str, spec: RamSpec) -> (PathBuf, Ingestor, StateStore) {
+    let path = scratch(name);
+    let ing = Ingestor::new(config(spec));
+    let store = StateStore::start(&path, snapshot(&ing, 0)).unwrap();
+    (path, ing, store)
+}
+
 /// Folds batch `seq` into `ing` and hands it to the store, as the ingest loop does.
 fn fold(ing: &mut Ingestor, store: &mut StateStore, spec: RamSpec, seq: u64, n: usize) {
     let b = batch(spec, seq, n);
@@ -78,15 +94,8 @@ fn fold(ing: &mut Ingestor, store: &mut StateStore, spec: RamSpec, seq: u64, n: 
 
 #[test]
 fn a_large_state_is_logged_between_snapshots_and_replays_to_what_was_synced() {
-    // A state of 20 000 cells: its snapshot dwarfs a round of small batches.
-    let spec = RamSpec {
-        n_states: 1000,
-        n_actions: 4,
-        n_outcomes: 5,
-    };
-    let path = scratch("large");
-    let mut ing = Ingestor::new(config(spec));
-    let mut store = StateStore::start(&path, snapshot(&ing, 0)).unwrap();
+    let spec = LARGE;
+    let (path, mut ing, mut store) = fresh("large", spec);
     let first = store.bytes_written();
     assert!(first > 100_000, "snapshot of {first} bytes");
     for seq in 0..10 {
@@ -123,14 +132,8 @@ fn a_large_state_is_logged_between_snapshots_and_replays_to_what_was_synced() {
 
 #[test]
 fn a_small_state_is_snapshotted_at_every_round() {
-    let spec = RamSpec {
-        n_states: 2,
-        n_actions: 2,
-        n_outcomes: 2,
-    };
-    let path = scratch("small");
-    let mut ing = Ingestor::new(config(spec));
-    let mut store = StateStore::start(&path, snapshot(&ing, 0)).unwrap();
+    let spec = SMALL;
+    let (path, mut ing, mut store) = fresh("small", spec);
     for seq in 0..5 {
         fold(&mut ing, &mut store, spec, seq, 200);
         assert!(store.snapshot_due());
@@ -144,14 +147,8 @@ fn a_small_state_is_snapshotted_at_every_round() {
 
 #[test]
 fn a_torn_tail_is_cut_and_a_corrupt_record_kept_aside() {
-    let spec = RamSpec {
-        n_states: 1000,
-        n_actions: 4,
-        n_outcomes: 5,
-    };
-    let path = scratch("damage");
-    let mut ing = Ingestor::new(config(spec));
-    let mut store = StateStore::start(&path, snapshot(&ing, 0)).unwrap();
+    let spec = LARGE;
+    let (path, mut ing, mut store) = fresh("damage", spec);
     for seq in 0..3 {
         fold(&mut ing, &mut store, spec, seq, 5);
         store.sync(|| panic!("no snapshot is due")).unwrap();

@@ -8,7 +8,8 @@ const SPEC: RamSpec = RamSpec {
     n_outcomes: 2,
 };
 
-fn scratch(name: &str) -> PathBuf {
+/// A checkpoint path in a fresh scratch directory `name`.
+pub(super) fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("ckpt-{name}-{}", std::process::id()));
     let _ = fs::remove_dir_all(&dir);
     fs::create_dir_all(&dir).unwrap();
