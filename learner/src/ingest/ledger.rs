@@ -63,11 +63,13 @@ impl RunLedger {
         if seq == self.next_seq {
             // `seq < u64::MAX` (checked at ingest), and `ahead` holds only admitted numbers.
             self.next_seq = seq.saturating_add(1);
-            while self.ahead.remove(&self.next_seq) {
-                self.next_seq = self.next_seq.saturating_add(1);
-            }
         } else {
             self.ahead.insert(seq);
+        }
+        // The mark moved (by `seq` or by `low_water`) onto numbers already folded out of
+        // order: they are settled now, so every out-of-order number stays past the mark.
+        while self.ahead.remove(&self.next_seq) {
+            self.next_seq = self.next_seq.saturating_add(1);
         }
     }
 
@@ -150,6 +152,19 @@ mod tests {
         assert_eq!(l.highest_contiguous(), Some(3));
         l.record(4, 4, 1);
         assert_eq!(l.highest_contiguous(), Some(7));
+    }
+
+    #[test]
+    fn a_low_water_onto_a_number_folded_out_of_order_settles_it() {
+        let mut l = RunLedger::default();
+        l.record(5, 0, 1);
+        l.record(6, 0, 1);
+        // The sender gave up on 0..5, and its next batch is not the mark's.
+        l.record(9, 5, 1);
+        assert_eq!(l.highest_contiguous(), Some(6));
+        assert_eq!(l.check(), Ok(()));
+        assert_eq!(l.admit(5, 5), Admission::Duplicate);
+        assert_eq!(l.admit(7, 5), Admission::New);
     }
 
     #[test]
