@@ -249,6 +249,22 @@ impl Checkpoint {
         Ok(Some(c))
     }
 
+    /// Moves a damaged newest snapshot at `path` aside to `<path>.corrupt`, kept for a
+    /// post-mortem, so that the next save keeps the usable previous generation as `.prev`
+    /// (rotating the damaged file into `.prev` would leave no usable fallback). For a
+    /// learner that resumed from the previous generation, before it writes again.
+    pub fn set_aside_damaged(path: &Path, spec: RamSpec) -> anyhow::Result<()> {
+        if let Err(Unusable::Damaged(why)) = read(path, spec) {
+            let mut to = path.as_os_str().to_owned();
+            to.push(".corrupt");
+            fs::rename(path, &to).with_context(|| {
+                format!("moving the damaged checkpoint {} aside", path.display())
+            })?;
+            tracing::warn!("{why}: kept as {}", PathBuf::from(to).display());
+        }
+        Ok(())
+    }
+
     /// Reads the checkpoint at `path` for a learner of `spec`, falling back to the previous
     /// generation when the newest is missing or damaged; `None` when there is neither.
     pub fn load(path: &Path, spec: RamSpec) -> anyhow::Result<Option<Checkpoint>> {

@@ -131,6 +131,25 @@ fn a_large_state_is_logged_between_snapshots_and_replays_to_what_was_synced() {
 }
 
 #[test]
+fn a_fresh_store_has_a_fallback_so_a_damaged_first_snapshot_loses_nothing_synced() {
+    let spec = LARGE;
+    let (path, mut ing, mut store) = fresh("first-damaged", spec);
+    for seq in 0..5 {
+        fold(&mut ing, &mut store, spec, seq, 5);
+        store.sync(|| panic!("no snapshot is due")).unwrap();
+    }
+    drop(store);
+    let mut bytes = fs::read(&path).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xff;
+    fs::write(&path, bytes).unwrap();
+    // The previous generation (the same fresh snapshot) plus the log: all 25 synced.
+    let (resumed, _) = resume(&path, spec);
+    assert_eq!(resumed.state(), ing.state());
+    assert_eq!(resumed.state().sim_transitions, 25);
+}
+
+#[test]
 fn a_small_state_is_snapshotted_at_every_round() {
     let spec = SMALL;
     let (path, mut ing, mut store) = fresh("small", spec);

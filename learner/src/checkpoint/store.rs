@@ -39,7 +39,9 @@ pub struct StateStore {
 impl StateStore {
     /// Starts the store at `path` with a snapshot of `state` (the resumed and replayed state,
     /// or a fresh one): its log generation follows every log already on disk, so nothing on
-    /// disk is replayed twice.
+    /// disk is replayed twice. When that leaves no previous generation (a fresh start), the
+    /// snapshot is written twice, so that a newest snapshot damaged later always has a
+    /// fallback: the previous one plus the logs from its generation on.
     pub fn start(path: &Path, state: Checkpoint) -> anyhow::Result<StateStore> {
         let on_disk = log::generations(path)?;
         let previous_generation = state.log_generation;
@@ -57,7 +59,10 @@ impl StateStore {
             snapshot_due: false,
             written: 0,
         };
-        store.write_snapshot(state, next)?;
+        store.write_snapshot(state.clone(), next)?;
+        if !super::previous_generation(path).exists() {
+            store.write_snapshot(state, next)?;
+        }
         Ok(store)
     }
 

@@ -79,6 +79,29 @@ fn a_damaged_or_missing_newest_falls_back_to_the_previous_generation() {
 }
 
 #[test]
+fn a_resumed_learner_sets_a_damaged_newest_aside_and_keeps_a_usable_fallback() {
+    let path = scratch("set-aside");
+    checkpoint(1).save(&path).unwrap();
+    checkpoint(2).save(&path).unwrap();
+    fs::write(&path, b"junk").unwrap();
+    assert_eq!(version_loaded(&path), 1);
+    Checkpoint::set_aside_damaged(&path, SPEC).unwrap();
+    let mut corrupt = path.as_os_str().to_owned();
+    corrupt.push(".corrupt");
+    assert_eq!(fs::read(PathBuf::from(corrupt)).unwrap(), b"junk");
+    // The next save rotates the usable generation 1 into `.prev`, not the junk: damage
+    // to the newest again still falls back to a usable one.
+    checkpoint(3).save(&path).unwrap();
+    fs::write(&path, b"junk again").unwrap();
+    assert_eq!(version_loaded(&path), 1);
+    // A usable newest is left where it is.
+    checkpoint(4).save(&path).unwrap();
+    Checkpoint::set_aside_damaged(&path, SPEC).unwrap();
+    assert_eq!(version_loaded(&path), 4);
+    fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
 fn an_inconsistent_state_is_damage() {
     let path = scratch("inconsistent");
     checkpoint(1).save(&path).unwrap();

@@ -99,6 +99,7 @@ pub(super) fn resume(
             store: None,
         });
     };
+    Checkpoint::set_aside_damaged(path, *spec.ram.spec())?;
     let store = StateStore::start(
         path,
         Checkpoint {
