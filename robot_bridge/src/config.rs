@@ -274,8 +274,14 @@ impl BridgeConfig {
             return bad("batch must be >= 1".into());
         }
         let j = &self.journal;
-        if j.segment_bytes < 1024 || j.max_bytes < 2 * j.segment_bytes {
-            return bad("journal: segment_bytes >= 1024 and max_bytes >= 2 segments".into());
+        // Below twice the room the courier keeps free for the next record, the robot would
+        // stop at once, or after a handful of samples.
+        let min_bytes = (2 * j.segment_bytes).max(2 * crate::courier::RECORD_RESERVE);
+        if j.segment_bytes < 1024 || j.max_bytes < min_bytes {
+            return bad(format!(
+                "journal: segment_bytes >= 1024 and max_bytes >= 2 segments and >= {} bytes",
+                2 * crate::courier::RECORD_RESERVE
+            ));
         }
         keyexprs::check_segment("journal.trusted_learner", &j.trusted_learner)
             .map_err(|e| BridgeConfigError::Invalid(e.to_string()))?;

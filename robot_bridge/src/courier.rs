@@ -21,7 +21,7 @@ use zenoh::Session;
 const BATCH_AGE: Duration = Duration::from_millis(50);
 /// Room kept for one more record when deciding whether the journal is full, bytes (a
 /// batch of up to 256 transitions and its header).
-const RECORD_RESERVE: u64 = 4096;
+pub(crate) const RECORD_RESERVE: u64 = 4096;
 
 /// What the courier thread starts from.
 pub(crate) struct Courier {
