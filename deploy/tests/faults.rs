@@ -1,39 +1,20 @@
-//! The fault suite, bounded: `snakectl faults --duration 35` against real processes (a
-//! round at least of every fault: SIGKILLs of the learner, a worker, the robot bridge (also
-//! while cut off) and the edge router, a cut of the bridge's link, a flood) must report no
-//! acknowledged data lost, nothing counted twice, no journaled real transition lost, no
-//! learner panic and every fault recovered. (`deploy/faults/run.sh SECONDS` runs it longer.)
+//! The fault suite, bounded: one round of every fault kind (`snakectl faults --duration 1`)
+//! against real processes must report no acknowledged data lost, nothing counted twice, no
+//! journaled real transition lost, no learner panic, no hostile transition folded, no move
+//! while the e-stop was latched, and every fault recovered. (`deploy/faults/run.sh SECONDS`
+//! runs it longer; `tests/faults_can_fail.rs` shows that each figure can fail.)
+
+mod common;
 
 use deploy::faults::Fault;
-use keyexprs::runtime::ChildProc;
-use std::path::Path;
 use std::time::Duration;
 
 #[test]
 fn the_fault_suite_loses_nothing_acknowledged_or_journaled_and_counts_nothing_twice() {
     let dir = std::env::temp_dir().join(format!("faults-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let report = dir.join("report.json");
-    let args: Vec<String> = ["faults", "--duration", "35", "--seed", "3", "--dir"]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([
-            dir.join("nodes").display().to_string(),
-            "--json".into(),
-            report.display().to_string(),
-        ])
-        .collect();
-    let mut suite = ChildProc::spawn(
-        "suite",
-        Path::new(env!("CARGO_BIN_EXE_snakectl")),
-        &args,
-        &dir,
-    )
-    .unwrap();
-    let status = suite.wait_or_kill(Duration::from_secs(200));
-    let out = std::fs::read_to_string(dir.join("suite.out")).unwrap_or_default();
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let args = ["--duration", "1", "--seed", "3"];
+    let (status, out, r) = common::fault_suite(&dir, &args, &[], Duration::from_secs(420));
     println!("{out}");
     for zero in [
         "acked_lost",
@@ -41,6 +22,7 @@ fn the_fault_suite_loses_nothing_acknowledged_or_journaled_and_counts_nothing_tw
         "real_lost",
         "learner_panics",
         "hostile_folded",
+        "estop_violations",
         "unrecovered",
     ] {
         assert_eq!(r[zero], 0, "{zero}: {out}");

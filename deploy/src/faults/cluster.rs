@@ -85,24 +85,77 @@ impl Cluster {
     /// Starts role `learner`, `router`, a worker id or [`ROBOT`]; logs go to
     /// `<dir>/<role>-<n>.{out,log}`.
     pub fn spawn(&mut self, role: &str) -> anyhow::Result<ChildProc> {
+        self.spawn_as(role, role, &[])
+    }
+
+    /// Starts a learner without a checkpoint (`--ephemeral`, the same node id): its
+    /// acknowledgements are not durable. Logs go to `<dir>/learner-ephemeral-<n>.*`.
+    pub fn spawn_ephemeral_learner(&mut self) -> anyhow::Result<ChildProc> {
+        self.spawn_as("learner-ephemeral", "learner-ephemeral", &[])
+    }
+
+    /// Starts the robot bridge on its journal with the bridge config file `config`.
+    pub fn spawn_bridge_with(&mut self, config: &std::path::Path) -> anyhow::Result<ChildProc> {
+        let config = config.display().to_string();
+        self.spawn_as(ROBOT, ROBOT, &["--config", &config])
+    }
+
+    /// Runs `snakectl estop engage|release --robot pi --by suite` on the tap router: it
+    /// re-sends until the robot's stats confirm the new state, or fails after 10 s.
+    pub async fn estop(&mut self, engage: bool) -> anyhow::Result<()> {
+        let action = if engage { "engage" } else { "release" };
+        let mut cli = self.spawn_as(action, &format!("estop-{action}"), &[])?;
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            if let Some(status) = cli.exited() {
+                anyhow::ensure!(status.success(), "snakectl estop {action} failed: {status}");
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                cli.kill();
+                anyhow::bail!("snakectl estop {action} did not finish within 20 s");
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    /// Starts `role` with `extra` arguments, logging as `<label>-<n>`.
+    fn spawn_as(&mut self, role: &str, label: &str, extra: &[&str]) -> anyhow::Result<ChildProc> {
         let n = {
-            let n = self.runs.entry(role.to_owned()).or_default();
+            let n = self.runs.entry(label.to_owned()).or_default();
             *n += 1;
             *n
         };
         let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-        let a = match role {
-            "learner" => {
+        let mut a = match role {
+            "learner" | "learner-ephemeral" => {
                 let mut a = s(&["learner"]);
                 a.extend(client_args(&self.tap));
                 a.extend(env().to_cli());
+                let checkpoint = self.checkpoint().display().to_string();
+                a.extend(s(&if role == "learner" {
+                    vec!["--checkpoint", &checkpoint]
+                } else {
+                    vec!["--ephemeral"]
+                }));
                 a.extend(s(&[
-                    "--checkpoint",
-                    &self.checkpoint().display().to_string(),
                     "--publish-interval-ms",
                     "200",
                     "--ack-interval-ms",
                     "200",
+                ]));
+                a
+            }
+            "engage" | "release" => {
+                let mut a = s(&["estop", role]);
+                a.extend(client_args(&self.tap));
+                a.extend(s(&[
+                    "--robot",
+                    ROBOT,
+                    "--by",
+                    "suite",
+                    "--reason",
+                    "fault suite",
                 ]));
                 a
             }
@@ -156,7 +209,8 @@ impl Cluster {
                 a
             }
         };
-        ChildProc::spawn(&format!("{role}-{n}"), &self.exe, &a, &self.dir)
+        a.extend(s(extra));
+        ChildProc::spawn(&format!("{label}-{n}"), &self.exe, &a, &self.dir)
     }
 
     /// Starts the edge router and waits (bounded) until it accepts connections; a restart

@@ -10,9 +10,10 @@
 //! batch of an unknown run at any sequence number, so such a batch with valid transitions is
 //! folded; keeping unknown senders out is the access-control list's job (deploy/acl).
 
-use super::cluster::{env, FLEET, ROBOT, SENDERS};
+use super::cluster::{env, FLEET, ROBOT, SENDERS, WORKERS};
 use super::report::FaultReport;
 use agents::model::{Displacement, RamSpec, Transition};
+use keyexprs::runtime::MAX_MESSAGE_BYTES;
 use keyexprs::{encode, BatchStamp, FleetKeys, PackedTransitions, Source, SCHEMA_VERSION};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -126,13 +127,7 @@ impl Target {
         let mut ts: Vec<Transition> = (0..1 + rng.random_range(0..40))
             .map(|_| good(rng))
             .collect();
-        let stamp = BatchStamp {
-            fleet: self.fleet.clone(),
-            env_hash: self.env_hash,
-            source,
-            worker_id: worker_id.to_owned(),
-            run_id: rng.next_u64(),
-        };
+        let stamp = self.new_stamp((source, worker_id), rng);
         let seq = rng.random_range(0..1000);
         let mut b = stamp.batch(seq, seq, 0, PackedTransitions::default());
         match kind {
@@ -228,9 +223,58 @@ pub fn write_corpus(dir: &Path, seed: u64) -> anyhow::Result<usize> {
     Ok(n)
 }
 
+/// Fresh runs of one flood on each sim worker's key: four times the open runs a worker's
+/// book keeps, so the flood retires the worker's live run (which must still dedup and
+/// resume), and below the retired marks it remembers.
+const RUN_FLOOD: usize = 4 * learner::MAX_OPEN_RUNS;
+
+impl Target {
+    /// The stamp of a new run (a random run id) of `sender` (`(source, worker id)`).
+    fn new_stamp(&self, sender: (Source, &str), rng: &mut impl Rng) -> BatchStamp {
+        BatchStamp {
+            fleet: self.fleet.clone(),
+            env_hash: self.env_hash,
+            source: sender.0,
+            worker_id: sender.1.to_owned(),
+            run_id: rng.next_u64(),
+        }
+    }
+
+    /// An empty but well-formed batch of a new run of sim worker `worker`: a run-id flood
+    /// folds nothing, and must leave the worker's real runs counted once.
+    fn new_run(&self, worker: &str, rng: &mut impl Rng) -> Vec<u8> {
+        let stamp = self.new_stamp((Source::Sim, worker), rng);
+        encode(&stamp.batch(0, 0, 0, PackedTransitions::default())).unwrap_or_default()
+    }
+
+    /// A well-formed batch of valid transitions larger than any session reassembles
+    /// ([`MAX_MESSAGE_BYTES`]): dropped before it reaches the learner.
+    fn oversize_batch(&self, worker: &str, rng: &mut impl Rng) -> Vec<u8> {
+        let stamp = self.new_stamp((Source::Sim, worker), rng);
+        let mut ts = PackedTransitions::default();
+        let t = Transition {
+            state: 0,
+            action: 0,
+            outcome: 0,
+            reward: 0.0,
+            displacement: None,
+        };
+        let mut bytes = Vec::new();
+        while bytes.len() <= MAX_MESSAGE_BYTES {
+            for _ in 0..ts.len().max(1 << 16) {
+                ts.push(&t);
+            }
+            bytes = encode(&stamp.batch(0, 0, 0, ts.view())).unwrap_or_default();
+        }
+        bytes
+    }
+}
+
 /// Sends `n` hostile payloads, each on the own key of one of the suite's senders (so a
-/// spoof comes from inside the fleet, as the access-control list lets it), then `replays`
-/// (exact replays of earlier batches, each on the key it first came on).
+/// spoof comes from inside the fleet, as the access-control list lets it), a run-id flood
+/// ([`RUN_FLOOD`] new runs) on each sim worker's key, one well-formed batch above the
+/// message limit, then `replays` (exact replays of earlier batches, each on the key it
+/// first came on).
 pub(super) async fn flood(
     router: &zenoh::Session,
     keys: &FleetKeys,
@@ -255,6 +299,22 @@ pub(super) async fn flood(
             .map_err(anyhow::Error::from_boxed)?;
         report.hostile_sent += 1;
     }
+    for worker in WORKERS {
+        let key = keys.transitions(Source::Sim, worker)?;
+        for _ in 0..RUN_FLOOD {
+            router
+                .put(&key, target.new_run(worker, rng))
+                .await
+                .map_err(anyhow::Error::from_boxed)?;
+            report.hostile_sent += 1;
+        }
+    }
+    let key = keys.transitions(Source::Sim, WORKERS[0])?;
+    router
+        .put(&key, target.oversize_batch(WORKERS[0], rng))
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    report.hostile_sent += 1;
     for (key, p) in replays {
         router
             .put(key, p)

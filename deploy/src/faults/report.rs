@@ -2,8 +2,8 @@
 //! acknowledgements and the robot's journal say, and whether every must-be-zero figure is 0.
 
 use super::cluster::{Cluster, Nodes, ROBOT, SENDERS};
-use super::tap::{lock, obs_now, read_journal, ObsNow, Observed};
-use anyhow::Context;
+use super::tap::{lock, read_journal, Observed};
+use keyexprs::Source;
 use learner::{Checkpoint, IngestConfig, Ingestor};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
@@ -42,19 +42,24 @@ pub struct FaultReport {
     pub duration_s: f64,
     /// The schedule's seed.
     pub seed: u64,
-    /// Transitions (sim and real) acknowledged but missing from the final counts (must be 0).
+    /// Transitions (sim and real) of the batches durably acknowledged (up to each run's
+    /// highest acknowledged seq, read from the tally) missing from the sender's transitions
+    /// in the final counts (must be 0).
     pub acked_lost: u64,
-    /// Transitions in the final counts beyond the reference (must be 0).
+    /// Transitions in the final counts beyond the tally of distinct batches on the wire,
+    /// per cell or per sender, whichever is more (must be 0).
     pub counted_twice: u64,
     /// Real transitions the robot journaled but missing from the final counts (must be 0).
     pub real_lost: u64,
+    /// New robot transitions made while an e-stop was latched (must be 0).
+    pub estop_violations: u64,
     /// Learner panics or unclean exits (must be 0).
     pub learner_panics: u64,
     /// Faults that did not recover within the bound (must be 0).
     pub unrecovered: u32,
     /// Recovery by fault kind ([`crate::faults::Fault::name`]).
     pub recovery: BTreeMap<String, Recovery>,
-    /// Transitions acknowledged over the run.
+    /// Transitions durably acknowledged over the run.
     pub acked_transitions: u64,
     /// Transitions in the learner's final counts.
     pub final_transitions: u64,
@@ -75,8 +80,15 @@ pub struct FaultReport {
     /// process killed before they got out (kill_bridge_cut).
     pub real_from_journal: u64,
     /// Transitions the tap saw that the learner never folded: batches of killed sim
-    /// workers that were never acknowledged (allowed to be lost).
+    /// workers that were never acknowledged, and sim batches that only an `--ephemeral`
+    /// learner acknowledged (allowed to be lost: neither was promised).
     pub unacked_lost: u64,
+    /// Acknowledgements that were not durable (from the `--ephemeral` learner of the
+    /// learner_without_checkpoint fault): they promise nothing and count toward nothing.
+    pub acks_not_durable: u64,
+    /// Records in the robot's journal files that the suite's reader could not read (a
+    /// damaged record, a foreign segment).
+    pub journal_unreadable: u64,
     /// Hostile payloads sent.
     pub hostile_sent: u64,
     /// Exact replays of earlier batches sent.
@@ -86,6 +98,9 @@ pub struct FaultReport {
     /// Rejections in the final checkpoint (counters since its last write survive only if
     /// checkpointed).
     pub rejected_in_checkpoint: u64,
+    /// Why the learner's final checkpoint could not be read (then nothing is checked, and
+    /// the suite fails).
+    pub final_checkpoint_error: Option<String>,
     /// Whether every must-be-zero figure is zero.
     pub pass: bool,
 }
@@ -101,20 +116,32 @@ impl FaultReport {
         obs: &Mutex<Observed>,
         learner_clean: bool,
     ) -> anyhow::Result<()> {
-        self.learner_panics = (1..=cluster.runs("learner"))
-            .filter(|n| {
-                std::fs::read_to_string(cluster.dir.join(format!("learner-{n}.log")))
-                    .is_ok_and(|l| l.contains("panicked"))
-            })
-            .count() as u64
-            + u64::from(!learner_clean);
+        let panicked = |label: &str| {
+            (1..=cluster.runs(label))
+                .filter(|n| {
+                    std::fs::read_to_string(cluster.dir.join(format!("{label}-{n}.log")))
+                        .is_ok_and(|l| l.contains("panicked"))
+                })
+                .count() as u64
+        };
+        self.learner_panics =
+            panicked("learner") + panicked("learner-ephemeral") + u64::from(!learner_clean);
         self.bridge_runs = cluster.runs(ROBOT);
         self.real_from_journal = lock(obs).real_from_journal;
         let spec = *super::cluster::env().spec()?.ram.spec();
-        let fin = Checkpoint::load_durable(&cluster.checkpoint(), spec)?
-            .context("the learner left no checkpoint")?;
-        let final_per_worker = tally(self, &fin, &obs_now(obs));
-        compare_with_reference(self, &fin, obs);
+        let fin = match Checkpoint::load_durable(&cluster.checkpoint(), spec) {
+            Ok(Some(c)) => c,
+            Ok(None) => {
+                self.cannot_check("the learner left no checkpoint".into());
+                return Ok(());
+            }
+            Err(e) => {
+                self.cannot_check(format!("{e:#}"));
+                return Ok(());
+            }
+        };
+        let final_per_worker = tally(self, &fin, &lock(obs));
+        compare_with_tally(self, &fin, &final_per_worker, obs);
         self.real_on_disk = read_journal(obs, &cluster.journal())?;
         let journaled: u64 = lock(obs).journaled.values().sum();
         self.real_journaled = journaled;
@@ -127,8 +154,18 @@ impl FaultReport {
             && self.real_lost == 0
             && self.learner_panics == 0
             && self.hostile_folded == 0
+            && self.estop_violations == 0
             && self.unrecovered == 0;
         Ok(())
+    }
+}
+
+impl FaultReport {
+    /// Without a readable final checkpoint nothing can be checked: FAIL, saying why.
+    fn cannot_check(&mut self, why: String) {
+        tracing::error!("the final checkpoint cannot be read: {why}");
+        self.final_checkpoint_error = Some(why);
+        self.pass = false;
     }
 }
 
@@ -139,9 +176,10 @@ fn unacked_at_exit(bridge: &keyexprs::runtime::ChildProc) -> Option<u64> {
     summary["journal"]["unacked_transitions"].as_u64()
 }
 
-/// Compares the final checkpoint with every acknowledgement seen; returns the final
-/// transitions per sender.
-fn tally(report: &mut FaultReport, fin: &Checkpoint, now: &ObsNow) -> HashMap<String, u64> {
+/// Compares the final checkpoint with every durable acknowledgement seen; returns the
+/// final transitions per sender (from the learner's own ledger: the count tables do not
+/// say whose a transition was).
+fn tally(report: &mut FaultReport, fin: &Checkpoint, obs: &Observed) -> HashMap<String, u64> {
     let final_per_worker: HashMap<String, u64> = {
         let ing = Ingestor::resume(
             IngestConfig {
@@ -154,10 +192,11 @@ fn tally(report: &mut FaultReport, fin: &Checkpoint, now: &ObsNow) -> HashMap<St
         ing.map(|i| i.worker_transitions().into_iter().collect())
             .unwrap_or_default()
     };
-    let mut acked_per_worker: HashMap<&str, u64> = HashMap::new();
-    for ((w, _), t) in &now.acked {
-        *acked_per_worker.entry(w).or_default() += t;
-    }
+    let acked_per_worker: HashMap<&str, u64> = obs
+        .acked
+        .keys()
+        .map(|(w, _)| (w.as_str(), obs.acked_of(w)))
+        .collect();
     report.acked_transitions = acked_per_worker.values().sum();
     report.acked_lost = acked_per_worker
         .iter()
@@ -173,22 +212,40 @@ fn tally(report: &mut FaultReport, fin: &Checkpoint, now: &ObsNow) -> HashMap<St
     final_per_worker
 }
 
-/// Cell-wise excess of the final counts over the reference, and what the tap saw that the
-/// learner never folded.
-fn compare_with_reference(report: &mut FaultReport, fin: &Checkpoint, obs: &Mutex<Observed>) {
+/// The final counts against the tally: the excess per cell of both count tables and per
+/// sender (each transition adds one to one cell and one sender), and what the tap saw that
+/// the learner never folded.
+fn compare_with_tally(
+    report: &mut FaultReport,
+    fin: &Checkpoint,
+    final_per_worker: &HashMap<String, u64>,
+    obs: &Mutex<Observed>,
+) {
     let o = lock(obs);
-    let r = o.reference.state();
-    let excess = |a: &agents::model::CountTable, b: &agents::model::CountTable| -> f64 {
-        a.as_slice()
-            .iter()
-            .zip(b.as_slice())
-            .map(|(x, y)| (x - y).max(0.0))
-            .sum()
-    };
-    report.counted_twice =
-        (excess(&fin.ingest.sim, &r.sim) + excess(&fin.ingest.real, &r.real)).round() as u64;
-    report.unacked_lost = (r.sim_transitions + r.real_transitions)
-        .saturating_sub(fin.ingest.sim_transitions + fin.ingest.real_transitions);
+    let spec = *fin.ingest.sim.spec();
+    let mut cells = 0.0;
+    for (source, table) in [
+        (Source::Sim, &fin.ingest.sim),
+        (Source::Real, &fin.ingest.real),
+    ] {
+        for s in 0..spec.n_states {
+            for a in 0..spec.n_actions {
+                for (out, &n) in table.row(s, a).iter().enumerate() {
+                    let cell = (source, s as u32, a as u16, out as u16);
+                    cells += (n - o.tally.cell(&cell) as f64).max(0.0);
+                }
+            }
+        }
+    }
+    let senders: u64 = final_per_worker
+        .iter()
+        .map(|(w, &n)| n.saturating_sub(o.tally.of(w)))
+        .sum();
+    report.counted_twice = (cells.round() as u64).max(senders);
+    report.unacked_lost = o.tally.total().saturating_sub(report.final_transitions);
+    report.acks_not_durable = o.acks_not_durable;
+    report.estop_violations = o.estop_violations;
+    report.journal_unreadable = o.journal_unreadable;
 }
 
 /// Prints the report (`dir`: where the nodes' logs are).
@@ -199,6 +256,9 @@ pub(super) fn print_report(r: &FaultReport, dir: &Path) {
         r.seed,
         dir.display()
     );
+    if let Some(why) = &r.final_checkpoint_error {
+        println!("  the final checkpoint cannot be read: {why}");
+    }
     println!("  acknowledged data lost     {}", r.acked_lost);
     println!("  transitions counted twice  {}", r.counted_twice);
     println!(
@@ -213,6 +273,7 @@ pub(super) fn print_report(r: &FaultReport, dir: &Path) {
     );
     println!("  learner panics             {}", r.learner_panics);
     println!("  hostile transitions folded {}", r.hostile_folded);
+    println!("  moves while e-stop latched {}", r.estop_violations);
     println!("  unrecovered faults         {}", r.unrecovered);
     for (kind, rec) in &r.recovery {
         println!(
@@ -221,7 +282,7 @@ pub(super) fn print_report(r: &FaultReport, dir: &Path) {
         );
     }
     println!(
-        "  acked {}  final {}  unacked lost with killed workers {}  hostile {}  replays {}  rejected (checkpointed) {}",
+        "  acked {}  final {}  never promised, lost (killed workers, ephemeral acks) {}  hostile {}  replays {}  rejected (checkpointed) {}",
         r.acked_transitions, r.final_transitions, r.unacked_lost, r.hostile_sent, r.replays_sent, r.rejected_in_checkpoint
     );
     println!("  {}", if r.pass { "PASS" } else { "FAIL" });

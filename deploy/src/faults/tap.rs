@@ -1,26 +1,29 @@
-//! The tap: the tap router's own subscribers, which feed a reference [`Ingestor`] with every
-//! payload routed to the learner and collect every acknowledgement and policy seen, and the
-//! questions the suite asks of what they collected.
+//! The tap: the tap router's own subscribers, which feed the reference [`Tally`] with every
+//! sender's payload routed to the learner and collect every acknowledgement, policy and
+//! robot stats seen, and the questions the suite asks of what they collected.
 
 use super::cluster::ROBOT;
-use super::flood::Target;
-use anyhow::Context;
-use keyexprs::{decode, Ack, FleetKeys, Policy, Source, TransitionBatch};
-use learner::{IngestConfig, IngestOutcome, Ingestor};
-use robot_bridge::config::JournalConfig;
-use robot_bridge::journal::Journal;
+use super::journal_files;
+use super::tally::Tally;
+use keyexprs::{decode, from_json, Ack, BridgeStats, FleetKeys, Policy, Role, SafetyState, Source};
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
+use zenoh::sample::Locality;
 
 /// What the tap's subscribers collect.
+#[derive(Default)]
 pub(super) struct Observed {
-    pub reference: Ingestor,
+    /// Every distinct batch the senders put on the wire.
+    pub tally: Tally,
     /// Recent legitimate `(key, payload)`s, for replays.
     pub recent: VecDeque<(String, Vec<u8>)>,
-    /// Highest acknowledged transitions per (sender, run).
-    pub acked: HashMap<(String, u64), u64>,
+    /// What the acknowledgements promise, per (sender, run).
+    pub acked: HashMap<(String, u64), Promised>,
+    /// Acknowledgements that were not durable (an `--ephemeral` learner's): they promise
+    /// nothing, so they count toward nothing.
+    pub acks_not_durable: u64,
     /// Largest sim_transitions of any policy.
     pub max_policy_transitions: u64,
     /// Run ids of bridge processes since killed.
@@ -31,25 +34,17 @@ pub(super) struct Observed {
     /// Transitions of every robot batch known journaled, by (run, seq): seen on the wire
     /// (the bridge journals a batch before it publishes it) or read from the journal files.
     pub journaled: HashMap<(u64, u64), u64>,
-}
-
-impl Observed {
-    /// Nothing observed yet; the reference ingests for `target`.
-    pub fn new(target: &Target) -> Self {
-        Observed {
-            reference: Ingestor::new(IngestConfig {
-                fleet: target.fleet.clone(),
-                env_hash: target.env_hash,
-                spec: target.spec,
-            }),
-            recent: VecDeque::new(),
-            acked: HashMap::new(),
-            max_policy_transitions: 0,
-            dead_robot_runs: HashSet::new(),
-            real_from_journal: 0,
-            journaled: HashMap::new(),
-        }
-    }
+    /// Records of the journal files that the independent reader could not read.
+    pub journal_unreadable: u64,
+    /// The robot's safety state in its latest stats.
+    pub robot_safety: Option<SafetyState>,
+    /// Times the journal's bound stopped the robot, in its latest stats.
+    pub robot_full_stops: u64,
+    /// While an e-stop is latched: since when a new robot transition is a move while
+    /// latched.
+    pub latched_since: Option<Instant>,
+    /// New robot transitions seen while latched.
+    pub estop_violations: u64,
 }
 
 /// The observations, locked (a panicked holder poisons nothing).
@@ -57,55 +52,82 @@ pub(super) fn lock(obs: &Mutex<Observed>) -> std::sync::MutexGuard<'_, Observed>
     obs.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// A snapshot of what was observed (the lock held only for the copy).
-pub(super) struct ObsNow {
-    pub acked: HashMap<(String, u64), u64>,
-    pub max_policy_transitions: u64,
+/// The batches of one run that acknowledgements promise, by identity (what each covers is
+/// read from the tally, so a later learner's growing count cannot hide a batch an earlier
+/// one acknowledged and lost). An ack covers the run's batches up to its
+/// `highest_contiguous_seq`; the batches it is the first to cover are promised if it is
+/// durable, and never promised if it is not (a sender drops what an `--ephemeral` learner
+/// acknowledges, and a later durable ack covers them only as given up).
+#[derive(Debug, Clone, Default)]
+pub(super) struct Promised {
+    /// The first seq no ack has covered yet.
+    next: u64,
+    /// Ranges `lo..=hi` first covered by a durable ack.
+    ranges: Vec<(u64, u64)>,
 }
 
-/// A snapshot of the acknowledgements and the largest policy seen.
-pub(super) fn obs_now(obs: &Mutex<Observed>) -> ObsNow {
-    let o = lock(obs);
-    ObsNow {
-        acked: o.acked.clone(),
-        max_policy_transitions: o.max_policy_transitions,
+impl Promised {
+    /// Takes an ack of the run covering up to `seq`.
+    fn cover(&mut self, seq: u64, durable: bool) {
+        if seq < self.next {
+            return;
+        }
+        if durable {
+            match self.ranges.last_mut() {
+                Some((_, hi)) if *hi + 1 == self.next => *hi = seq,
+                _ => self.ranges.push((self.next, seq)),
+            }
+        }
+        self.next = seq.saturating_add(1);
     }
 }
 
-/// How many runs of `worker` have been acknowledged.
-pub(super) fn runs_of(acked: &HashMap<(String, u64), u64>, worker: &str) -> usize {
-    acked.keys().filter(|(w, _)| w == worker).count()
+impl Observed {
+    /// How many runs of `worker` have been acknowledged.
+    pub fn runs_of(&self, worker: &str) -> usize {
+        self.acked.keys().filter(|(w, _)| w == worker).count()
+    }
+
+    /// Whether a durable ack promised a batch of `worker` that arrived after `mark`.
+    pub fn acked_since(&self, worker: &str, mark: u64) -> bool {
+        self.acked
+            .iter()
+            .filter(|((w, _), _)| w == worker)
+            .flat_map(|((w, run), p)| p.ranges.iter().map(move |r| (w, *run, *r)))
+            .any(|(w, run, (lo, hi))| self.tally.arrived_between(w, run, lo, hi, mark))
+    }
+
+    /// Transitions of `worker` durably acknowledged, over all its runs: those of the
+    /// batches on the wire that its promised ranges hold.
+    pub fn acked_of(&self, worker: &str) -> u64 {
+        self.acked
+            .iter()
+            .filter(|((w, _), _)| w == worker)
+            .flat_map(|((w, run), p)| p.ranges.iter().map(move |r| (w, *run, *r)))
+            .map(|(w, run, (lo, hi))| self.tally.between(w, run, lo, hi))
+            .sum()
+    }
 }
 
-/// Transitions of `worker` acknowledged, over all its runs.
-fn acked_of(acked: &HashMap<(String, u64), u64>, worker: &str) -> u64 {
-    acked
-        .iter()
-        .filter(|((w, _), _)| w == worker)
-        .map(|(_, &t)| t)
-        .sum()
+/// The largest sim_transitions of any policy seen.
+pub(super) fn max_policy(obs: &Mutex<Observed>) -> u64 {
+    lock(obs).max_policy_transitions
 }
 
-/// Transitions of each of `senders` the tap has seen (the reference's counts).
-pub(super) fn tap_counts(
+/// Each of `senders` with the tally's arrival mark now: [`acked_beyond`] then asks for a
+/// durable ack of a batch each sent after this.
+pub(super) fn tap_marks(
     obs: &Mutex<Observed>,
     senders: &[&'static str],
 ) -> Vec<(&'static str, u64)> {
-    let seen: HashMap<String, u64> = lock(obs)
-        .reference
-        .worker_transitions()
-        .into_iter()
-        .collect();
-    senders
-        .iter()
-        .map(|&s| (s, seen.get(s).copied().unwrap_or(0)))
-        .collect()
+    let mark = lock(obs).tally.mark();
+    senders.iter().map(|&s| (s, mark)).collect()
 }
 
 /// Before a bridge restart (whatever the killed process had published has arrived): reads
 /// the journal files it left, marks dead every bridge run seen so far or found in them (a
 /// process killed before it published anything leaves its run in the journal only), and
-/// returns the tap's count of the robot's transitions.
+/// returns the robot's arrival mark ([`tap_marks`]).
 pub(super) fn robot_killed(
     obs: &Mutex<Observed>,
     journal: &Path,
@@ -117,14 +139,15 @@ pub(super) fn robot_killed(
         let runs: Vec<u64> = o.journaled.keys().map(|&(run, _)| run).collect();
         o.dead_robot_runs.extend(runs);
     }
-    Ok(tap_counts(obs, &[ROBOT]))
+    Ok(tap_marks(obs, &[ROBOT]))
 }
 
-/// Whether every sender has had more transitions acknowledged than the tap had seen from it
-/// at `before`: the learner folds only what passed the tap, so something sent since.
+/// Whether every sender of `before` ([`tap_marks`]) has had a batch durably acknowledged
+/// that the tap saw after its mark: the learner folds only what passed the tap, so
+/// something sent since, and promised.
 pub(super) fn acked_beyond(obs: &Mutex<Observed>, before: &[(&'static str, u64)]) -> bool {
-    let now = obs_now(obs);
-    before.iter().all(|&(s, b)| acked_of(&now.acked, s) > b)
+    let o = lock(obs);
+    before.iter().all(|&(s, mark)| o.acked_since(s, mark))
 }
 
 /// The bytes of the journal's files in `dir`, read from their metadata only (safe while
@@ -140,20 +163,14 @@ pub(super) fn journal_bytes(dir: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-/// Reads the robot's journal files (the bridge is not running): every record goes into
-/// `journaled`; returns the transitions in them.
+/// Reads the robot's journal files with the independent reader (changing nothing on disk):
+/// every record goes into `journaled`; returns the transitions in the files.
 pub(super) fn read_journal(obs: &Mutex<Observed>, dir: &Path) -> anyhow::Result<u64> {
-    let j = JournalConfig::default();
-    let mut journal = Journal::open(dir, j.max_bytes, j.segment_bytes, j.fsync)
-        .with_context(|| format!("the robot's journal {}", dir.display()))?;
-    let on_disk = journal.unacked_transitions();
+    let files = journal_files::read(dir)?;
     let mut o = lock(obs);
-    for p in journal.due(Instant::now(), Duration::ZERO) {
-        let b = decode::<TransitionBatch>(&p)?;
-        o.journaled
-            .insert((b.run_id, b.seq), b.transitions.len() as u64);
-    }
-    Ok(on_disk)
+    o.journal_unreadable = o.journal_unreadable.max(files.unreadable);
+    o.journaled.extend(&files.records);
+    Ok(files.records.values().sum())
 }
 
 /// The last `n` legitimate `(key, payload)`s the tap saw, newest first (for replays).
@@ -161,44 +178,43 @@ pub(super) fn recent(obs: &Mutex<Observed>, n: usize) -> Vec<(String, Vec<u8>)> 
     lock(obs).recent.iter().rev().take(n).cloned().collect()
 }
 
-/// The tap's subscribers: transitions into the reference, acks, policies.
+/// The tap's subscribers: the senders' transitions into the tally, acks, policies, the
+/// robot's stats.
 pub(super) async fn subscribe(
     router: &zenoh::Session,
     keys: &FleetKeys,
     obs: &Arc<Mutex<Observed>>,
 ) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
     let transitions = tap(router, keys.all_transitions(), obs, |o, key, bytes| {
-        if let Ok(IngestOutcome::Folded {
-            source,
-            transitions,
-        }) = o.reference.ingest(key, &bytes)
-        {
-            let robot_batch = match decode::<TransitionBatch>(&bytes) {
-                Ok(b) if source == Source::Real && b.worker_id == ROBOT => Some((b.run_id, b.seq)),
-                _ => None,
-            };
-            if let Some((run, seq)) = robot_batch {
-                o.journaled.insert((run, seq), transitions as u64);
-                if o.dead_robot_runs.contains(&run) {
-                    o.real_from_journal += transitions as u64;
-                }
+        let Some((worker, b)) = o.tally.see(key, &bytes) else {
+            return;
+        };
+        if b.source == Source::Real && worker == ROBOT {
+            o.journaled.insert((b.run, b.seq), b.transitions);
+            if o.dead_robot_runs.contains(&b.run) {
+                o.real_from_journal += b.transitions;
+            } else if o.latched_since.is_some_and(|t| Instant::now() > t) {
+                o.estop_violations += b.transitions;
             }
-            if o.recent.len() == 256 {
-                o.recent.pop_front();
-            }
-            o.recent.push_back((key.to_owned(), bytes));
         }
+        if o.recent.len() == 256 {
+            o.recent.pop_front();
+        }
+        o.recent.push_back((key.to_owned(), bytes));
     })
     .await?;
     let acks = tap(router, keys.all_acks(), obs, |o, _, bytes| {
-        if let Ok(ack) = decode::<Ack>(&bytes) {
-            for r in ack.runs {
-                let e = o
-                    .acked
-                    .entry((ack.worker_id.clone(), r.run_id))
-                    .or_default();
-                *e = (*e).max(r.transitions);
-            }
+        let Ok(ack) = decode::<Ack>(&bytes) else {
+            return;
+        };
+        if !ack.durable {
+            o.acks_not_durable += 1;
+        }
+        for r in ack.runs {
+            o.acked
+                .entry((ack.worker_id.clone(), r.run_id))
+                .or_default()
+                .cover(r.highest_contiguous_seq, ack.durable);
         }
     })
     .await?;
@@ -208,11 +224,24 @@ pub(super) async fn subscribe(
         }
     })
     .await?;
-    Ok(vec![transitions, acks, policies])
+    let robot = tap(
+        router,
+        keys.stats(Role::Robot, ROBOT)?,
+        obs,
+        |o, _, bytes| {
+            if let Ok(s) = from_json::<BridgeStats>(&bytes) {
+                o.robot_safety = Some(s.safety);
+                o.robot_full_stops = s.journal.full_stops;
+            }
+        },
+    )
+    .await?;
+    Ok(vec![transitions, acks, policies, robot])
 }
 
-/// A subscriber on `key` that hands every sample's key and payload to `on_payload` with the
-/// observations locked.
+/// A subscriber on `key` that hands the key and payload of every sample from another
+/// session (never the suite's own puts: the hostile payloads and replays) to `on_payload`
+/// with the observations locked.
 async fn tap(
     router: &zenoh::Session,
     key: String,
@@ -222,6 +251,7 @@ async fn tap(
     let obs = obs.clone();
     router
         .declare_subscriber(key)
+        .allowed_origin(Locality::Remote)
         .callback(move |s| {
             on_payload(
                 &mut lock(&obs),
@@ -231,4 +261,20 @@ async fn tap(
         })
         .await
         .map_err(anyhow::Error::from_boxed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Promised;
+
+    #[test]
+    fn only_what_a_durable_ack_covers_first_is_promised() {
+        let mut p = Promised::default();
+        p.cover(3, true);
+        p.cover(2, true);
+        p.cover(6, false);
+        p.cover(9, true);
+        p.cover(12, true);
+        assert_eq!(p.ranges, vec![(0, 3), (7, 12)]);
+    }
 }

@@ -226,3 +226,32 @@ impl Cluster {
         self.dir.join(name).display().to_string()
     }
 }
+
+/// A bounded run of `snakectl faults ARGS --dir DIR/nodes --json DIR/report.json` (with the
+/// environment `env`), given `limit` to finish: its exit status, its output and its report.
+pub fn fault_suite(
+    dir: &Path,
+    args: &[&str],
+    env: &[(&str, &str)],
+    limit: Duration,
+) -> (Option<ExitStatus>, String, serde_json::Value) {
+    std::fs::create_dir_all(dir).unwrap();
+    let report = dir.join("report.json");
+    let args: Vec<String> = ["faults"]
+        .iter()
+        .chain(args)
+        .map(|s| s.to_string())
+        .chain([
+            "--dir".into(),
+            dir.join("nodes").display().to_string(),
+            "--json".into(),
+            report.display().to_string(),
+        ])
+        .collect();
+    let mut suite = ChildProc::spawn_with_env("suite", snakectl(), &args, env, dir).unwrap();
+    let status = suite.wait_or_kill(limit);
+    let out = std::fs::read_to_string(dir.join("suite.out")).unwrap_or_default();
+    let r = serde_json::from_slice(&std::fs::read(&report).unwrap_or_default())
+        .unwrap_or_else(|e| panic!("no report ({e}): {out}"));
+    (status, out, r)
+}

@@ -117,6 +117,21 @@ impl Ingestor {
         };
         match admission {
             BookAdmission::Ledger(Admission::New) => {}
+            BookAdmission::Ledger(Admission::Duplicate)
+                if keyexprs::runtime::fault_armed("dedup_off") =>
+            {
+                // Broken on purpose: the duplicate's transitions go into the model again
+                // (the ledgers and counters stay as they were).
+                check_transitions(&batch, &self.cfg)?;
+                let table = match batch.source {
+                    Source::Sim => &mut self.state.sim,
+                    Source::Real => &mut self.state.real,
+                };
+                for t in batch.transitions.iter() {
+                    let _ = table.observe(&t, 1.0);
+                }
+                return Ok(IngestOutcome::Duplicate);
+            }
             BookAdmission::Ledger(Admission::Duplicate) => {
                 // The sender resends because it missed an ack: send it again.
                 if let Some(book) = self.state.workers.get_mut(batch.worker_id.as_ref()) {

@@ -71,6 +71,9 @@ pub(super) struct IngestLoop {
     pub(super) checkpointed_at: Option<Instant>,
     /// Checkpoint writes that failed.
     pub(super) checkpoint_failures: u64,
+    /// Rounds of acks since the state was last made durable (the `ack_before_durable`
+    /// fault switch only).
+    pub(super) rounds_since_sync: u32,
     /// Rejected batches are logged at most this many a second (each is counted anyway).
     pub(super) reject_log: LogBudget,
 }
@@ -182,6 +185,18 @@ impl IngestLoop {
         version: u64,
         final_agent: Option<AnyLearner>,
     ) -> anyhow::Result<()> {
+        if keyexprs::runtime::fault_armed("ack_before_durable") {
+            // Broken on purpose: acks go out first, and the state is made durable only at
+            // every tenth round (and at shutdown).
+            for ack in self.ingestor.take_acks(&self.ack_origin) {
+                self.send_ack(&ack);
+            }
+            self.rounds_since_sync += 1;
+            if self.rounds_since_sync < 10 && final_agent.is_none() {
+                return Ok(());
+            }
+            self.rounds_since_sync = 0;
+        }
         let IngestLoop {
             store,
             ingestor,

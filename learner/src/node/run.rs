@@ -169,6 +169,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         curve,
         checkpointed_at: None,
         checkpoint_failures: 0,
+        rounds_since_sync: 0,
         reject_log: LogBudget::new(REJECT_LOG_LINES_PER_S),
     };
     let ingesting = {

@@ -157,6 +157,13 @@ impl Journal {
         fsync: bool,
     ) -> Result<Self, JournalError> {
         fs::create_dir_all(dir)?;
+        if keyexprs::runtime::fault_armed("journal_delete_on_open") {
+            for e in fs::read_dir(dir)?.filter_map(|e| e.ok()) {
+                if e.path().extension().is_some_and(|x| x == "seg") {
+                    fs::remove_file(e.path())?;
+                }
+            }
+        }
         let mut ids: Vec<u64> = fs::read_dir(dir)?
             .filter_map(|e| e.ok())
             .filter_map(|e| {
