@@ -101,7 +101,8 @@ impl Cluster {
     }
 
     /// Runs `snakectl estop engage|release --robot pi --by suite` on the tap router: it
-    /// re-sends until the robot's stats confirm the new state, or fails after 10 s.
+    /// re-sends until the robot's stats confirm the new state, or fails after its default
+    /// 10 s (given 20 s to exit before it is killed).
     pub async fn estop(&mut self, engage: bool) -> anyhow::Result<()> {
         let action = if engage { "engage" } else { "release" };
         let mut cli = self.spawn_as(action, &format!("estop-{action}"), &[])?;

@@ -47,11 +47,13 @@
 //!
 //! **The reference** shares no code with what it checks. The tap router's own subscribers
 //! see every sample routed to the learner. Those from other sessions (the senders'; never
-//! the suite's own hostile payloads) feed a minimal [`tally::Tally`]: each distinct
+//! the suite's own hostile payloads) feed a minimal `tally::Tally`: each distinct
 //! `(worker, run, seq)` once, with its transitions, per sender and per count-table cell.
-//! Durable acks are collected as each run's highest contiguous seq, so what an ack promises
-//! is read from the tally by batch identity. The robot's journal files are read by an
-//! independent, read-only reader ([`journal_files`]), never by the bridge's own
+//! Acks are collected per run by the seqs they cover (`highest_contiguous_seq`): the
+//! batches a durable ack is the first to cover are promised, those a non-durable one covers
+//! first never are, and what is promised is read from the tally by batch identity
+//! (`tap::Promised`). The robot's journal files are read by an
+//! independent, read-only reader (`journal_files`), never by the bridge's own
 //! `Journal::open`, which repairs what it opens. The learner connects to the tap router
 //! only, so whatever reaches the learner has passed the tap: its counts can never exceed
 //! the tally's unless something was counted twice. That is why the router that is killed
@@ -65,8 +67,8 @@
 //! checkpoint against the tally, the durable acknowledgements seen on the wire, and the
 //! robot's journal:
 //!
-//! - *acknowledged data lost*: per sender, the transitions of the batches its durable acks
-//!   cover (by any learner incarnation) minus its transitions in the final counts, when
+//! - *acknowledged data lost*: per sender, the transitions of the batches promised to it
+//!   (by any learner incarnation) minus its transitions in the final counts, when
 //!   positive; must be 0;
 //! - *counted twice*: per cell of the sim and of the real count table, and per sender,
 //!   final minus tally, when positive (whichever sum is larger); must be 0;

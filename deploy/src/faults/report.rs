@@ -42,9 +42,9 @@ pub struct FaultReport {
     pub duration_s: f64,
     /// The schedule's seed.
     pub seed: u64,
-    /// Transitions (sim and real) of the batches durably acknowledged (up to each run's
-    /// highest acknowledged seq, read from the tally) missing from the sender's transitions
-    /// in the final counts (must be 0).
+    /// Transitions (sim and real) of the batches a durable ack promised (those it was the
+    /// first to cover, read from the tally by identity) missing from the sender's
+    /// transitions in the final counts (must be 0).
     pub acked_lost: u64,
     /// Transitions in the final counts beyond the tally of distinct batches on the wire,
     /// per cell or per sender, whichever is more (must be 0).
@@ -140,7 +140,7 @@ impl FaultReport {
                 return Ok(());
             }
         };
-        let final_per_worker = tally(self, &fin, &lock(obs));
+        let final_per_worker = compare_with_acks(self, &fin, &lock(obs));
         compare_with_tally(self, &fin, &final_per_worker, obs);
         self.real_on_disk = read_journal(obs, &cluster.journal())?;
         let journaled: u64 = lock(obs).journaled.values().sum();
@@ -179,7 +179,11 @@ fn unacked_at_exit(bridge: &keyexprs::runtime::ChildProc) -> Option<u64> {
 /// Compares the final checkpoint with every durable acknowledgement seen; returns the
 /// final transitions per sender (from the learner's own ledger: the count tables do not
 /// say whose a transition was).
-fn tally(report: &mut FaultReport, fin: &Checkpoint, obs: &Observed) -> HashMap<String, u64> {
+fn compare_with_acks(
+    report: &mut FaultReport,
+    fin: &Checkpoint,
+    obs: &Observed,
+) -> HashMap<String, u64> {
     let final_per_worker: HashMap<String, u64> = {
         let ing = Ingestor::resume(
             IngestConfig {
@@ -193,9 +197,9 @@ fn tally(report: &mut FaultReport, fin: &Checkpoint, obs: &Observed) -> HashMap<
             .unwrap_or_default()
     };
     let acked_per_worker: HashMap<&str, u64> = obs
-        .acked
-        .keys()
-        .map(|(w, _)| (w.as_str(), obs.acked_of(w)))
+        .promised_senders()
+        .into_iter()
+        .map(|w| (w, obs.acked_of(w)))
         .collect();
     report.acked_transitions = acked_per_worker.values().sum();
     report.acked_lost = acked_per_worker

@@ -6,7 +6,7 @@ use super::cluster::ROBOT;
 use super::journal_files;
 use super::tally::Tally;
 use keyexprs::{decode, from_json, Ack, BridgeStats, FleetKeys, Policy, Role, SafetyState, Source};
-use std::collections::{HashMap, HashSet, VecDeque};
+use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -90,22 +90,33 @@ impl Observed {
 
     /// Whether a durable ack promised a batch of `worker` that arrived after `mark`.
     pub fn acked_since(&self, worker: &str, mark: u64) -> bool {
-        self.acked
-            .iter()
-            .filter(|((w, _), _)| w == worker)
-            .flat_map(|((w, run), p)| p.ranges.iter().map(move |r| (w, *run, *r)))
-            .any(|(w, run, (lo, hi))| self.tally.arrived_between(w, run, lo, hi, mark))
+        self.promised(worker)
+            .any(|(run, lo, hi)| self.tally.arrived_between(worker, run, lo, hi, mark))
     }
 
     /// Transitions of `worker` durably acknowledged, over all its runs: those of the
     /// batches on the wire that its promised ranges hold.
     pub fn acked_of(&self, worker: &str) -> u64 {
+        self.promised(worker)
+            .map(|(run, lo, hi)| self.tally.between(worker, run, lo, hi))
+            .sum()
+    }
+
+    /// Every sender a durable ack promised something to.
+    pub fn promised_senders(&self) -> BTreeSet<&str> {
         self.acked
             .iter()
-            .filter(|((w, _), _)| w == worker)
-            .flat_map(|((w, run), p)| p.ranges.iter().map(move |r| (w, *run, *r)))
-            .map(|(w, run, (lo, hi))| self.tally.between(w, run, lo, hi))
-            .sum()
+            .filter(|(_, p)| !p.ranges.is_empty())
+            .map(|((w, _), _)| w.as_str())
+            .collect()
+    }
+
+    /// `worker`'s promised ranges as `(run, lo, hi)`.
+    fn promised<'a>(&'a self, worker: &'a str) -> impl Iterator<Item = (u64, u64, u64)> + 'a {
+        self.acked
+            .iter()
+            .filter(move |((w, _), _)| w == worker)
+            .flat_map(|((_, run), p)| p.ranges.iter().map(move |&(lo, hi)| (*run, lo, hi)))
     }
 }
 

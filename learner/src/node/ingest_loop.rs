@@ -188,9 +188,7 @@ impl IngestLoop {
         if keyexprs::runtime::fault_armed("ack_before_durable") {
             // Broken on purpose: acks go out first, and the state is made durable only at
             // every tenth round (and at shutdown).
-            for ack in self.ingestor.take_acks(&self.ack_origin) {
-                self.send_ack(&ack);
-            }
+            self.send_acks();
             self.rounds_since_sync += 1;
             if self.rounds_since_sync < 10 && final_agent.is_none() {
                 return Ok(());
@@ -235,10 +233,15 @@ impl IngestLoop {
             }
             self.checkpointed_at = Some(Instant::now());
         }
+        self.send_acks();
+        Ok(())
+    }
+
+    /// Sends the acknowledgements due since the last round.
+    fn send_acks(&mut self) {
         for ack in self.ingestor.take_acks(&self.ack_origin) {
             self.send_ack(&ack);
         }
-        Ok(())
     }
 
     fn send_ack(&self, ack: &Ack) {
