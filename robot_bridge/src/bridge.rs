@@ -18,7 +18,7 @@ use crate::safety::SafetyLimits;
 use crate::supervision::ThreadWatch;
 use crate::systemd;
 use anyhow::Context;
-use keyexprs::runtime::{wait_for_stop, ZenohArgs};
+use keyexprs::runtime::{claim_id, wait_for_stop, ZenohArgs, ID_CLAIM_GRACE};
 use keyexprs::BridgeStats;
 use keyexprs::{BatchStamp, FleetKeys, PolicyGate, Role, Source};
 use serde::Serialize;
@@ -173,11 +173,7 @@ impl Bridge {
         };
         startup_step("session")?;
         let session = zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
-        let token = session
-            .liveliness()
-            .declare_token(keys.alive(Role::Robot, &cfg.id)?)
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
+        let token = claim_id(&session, &keys, Role::Robot, &cfg.id, ID_CLAIM_GRACE).await?;
         let gate = PolicyGate {
             fleet: zenoh.fleet.clone(),
             env_hash,

@@ -172,6 +172,26 @@ mod tests {
     }
 
     #[test]
+    fn every_shipped_node_config_waits_for_its_router() {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        for f in [
+            "zenoh-peer.json5",
+            "zenoh-client.json5",
+            "pi/zenoh-pi.json5",
+            "acl/client.json5",
+            "acl/client-tls.json5",
+        ] {
+            let c = zenoh::Config::from_file(format!("{dir}/{f}")).unwrap();
+            assert_eq!(c.get_json("connect/timeout_ms").unwrap(), "-1", "{f}");
+            assert_eq!(
+                c.get_json("connect/exit_on_failure").unwrap(),
+                "false",
+                "{f}"
+            );
+        }
+    }
+
+    #[test]
     fn every_shipped_config_caps_the_message_size() {
         let dir = env!("CARGO_MANIFEST_DIR");
         for f in [

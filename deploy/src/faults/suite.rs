@@ -260,8 +260,15 @@ pub(super) async fn run_schedule(
                 let before = max_policy(obs);
                 let replays = recent(obs, args.flood / 10 + 1);
                 flood(router, keys, target, replays, args.flood, &mut rng, report).await?;
+                // The learner takes its samples in arrival order: a durable ack of a batch
+                // each sender sent after the flood means it has worked through the flood
+                // (and the replays, last) and every sender still gets through.
+                let after = tap_marks(obs, &SENDERS);
                 t0 = Instant::now();
-                wait_until(within, || max_policy(obs) > before).await
+                wait_until(within, || {
+                    max_policy(obs) > before && acked_beyond(obs, &after)
+                })
+                .await
             }
         };
         let took = ok.ok().map(|_| t0.elapsed());

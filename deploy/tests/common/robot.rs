@@ -10,16 +10,24 @@ use std::time::{Duration, Instant};
 /// Robot `pi`'s config in the cluster's dir (stats every 100 ms, the journal and the e-stop
 /// latch in `<dir>/state`), and a subscriber on its stats.
 pub async fn robot_config(c: &Cluster) -> (PathBuf, Samples) {
+    (robot_config_file(c), robot_stats(c).await)
+}
+
+/// Robot `pi`'s config file in the cluster's dir (see [`robot_config`]).
+pub fn robot_config_file(c: &Cluster) -> PathBuf {
     let config = c.dir.join("bridge.json");
     let state = c.dir.join("state");
     let json = serde_json::json!({ "stats_interval_ms": 100, "journal": { "dir": state } });
     std::fs::write(&config, json.to_string()).unwrap();
-    let stats = c
-        .session
+    config
+}
+
+/// A subscriber on robot `pi`'s stats.
+pub async fn robot_stats(c: &Cluster) -> Samples {
+    c.session
         .declare_subscriber(c.keys.stats(Role::Robot, "pi").unwrap())
         .await
-        .unwrap();
-    (config, stats)
+        .unwrap()
 }
 
 /// `snakectl robot-bridge --config CONFIG` as robot `pi` of the cluster.

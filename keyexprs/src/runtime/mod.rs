@@ -1,11 +1,13 @@
 //! The Zenoh runtime every snake-rl process shares (the `runtime` feature, on by default):
 //! opening a session from the common options ([`ZenohArgs`]), logging, the learner's
-//! presence, the latest-policy query, the stop signal, the stats publisher and watcher, the
-//! exactly-once [`BatchSender`] of both actors, the exit on a panic of any thread
-//! ([`exit_on_panic`]), the test-only fault switches ([`fault_armed`]), and the child processes and free ports of the CLI, the benchmarks
-//! and the tests ([`ChildProc`], [`free_port`]).
+//! presence, one node per id ([`claim_id`]), the latest-policy query, the stop signal, the
+//! stats publisher and watcher, the exactly-once [`BatchSender`] of both actors, the exit on
+//! a panic of any thread ([`exit_on_panic`]), the test-only fault switches
+//! ([`fault_armed`]), and the child processes and free ports of the CLI, the benchmarks and
+//! the tests ([`ChildProc`], [`free_port`]).
 
 mod children;
+mod claim;
 mod fault_switch;
 mod latest;
 mod logging;
@@ -17,6 +19,7 @@ mod stats;
 mod stop;
 
 pub use children::{free_port, last_json_line, ChildProc};
+pub use claim::{claim_id, ID_CLAIM_GRACE};
 pub use fault_switch::fault_armed;
 pub use latest::{fetch_latest_policy, newest_policy};
 pub use logging::{init_logging, LogBudget};

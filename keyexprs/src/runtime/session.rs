@@ -2,12 +2,15 @@
 //!
 //! Without a config file a session is built explicitly: multicast scouting off, the given
 //! `--listen` endpoints only (none by default, so nothing binds `[::]`), the given
-//! `--connect` endpoints, reconnection retried every 250 ms to 1 s. With `--zenoh-config`
-//! the file is the base and the flags given as well override it.
+//! `--connect` endpoints, reconnection retried every 250 ms to 1 s, and a node that starts
+//! before its router waits for it (`connect/timeout_ms` -1, `connect/exit_on_failure`
+//! false: Zenoh's client default is to give up at once). With `--zenoh-config` the file is
+//! the base and the flags given as well override it; every shipped config waits the same
+//! way.
 
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
-use zenoh::{Config, Session};
+use zenoh::{Config, Session, Wait};
 
 /// The largest message a session reassembles (`transport/link/rx/max_message_size`, Zenoh's
 /// default being 1 GiB): 4 MiB, far above any snake-rl message (a batch of 10,000
@@ -121,6 +124,8 @@ impl ZenohArgs {
                     "connect/retry",
                     "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}",
                 )?;
+                c.insert_json5("connect/timeout_ms", "-1")?;
+                c.insert_json5("connect/exit_on_failure", "false")?;
                 c.insert_json5("mode", "\"peer\"")?;
                 c
             }
@@ -143,11 +148,28 @@ impl ZenohArgs {
         Ok(c)
     }
 
-    /// Opens the session.
+    /// Opens the session. A client whose router is not up yet waits here, logging every
+    /// [`WAITING_LOG_EVERY`] that it is still waiting, until a router answers.
     pub async fn open(&self) -> zenoh::Result<Session> {
-        zenoh::open(self.config()?).await
+        let config = self.config()?;
+        // Zenoh's open blocks its thread until it is connected (its future is `ready`).
+        let mut opening = tokio::task::spawn_blocking(move || zenoh::open(config).wait());
+        let started = std::time::Instant::now();
+        loop {
+            tokio::select! {
+                session = &mut opening => return session?,
+                _ = tokio::time::sleep(WAITING_LOG_EVERY) => tracing::warn!(
+                    connect = ?self.connect,
+                    waited_s = started.elapsed().as_secs(),
+                    "no router answers yet: still trying"
+                ),
+            }
+        }
     }
 }
+
+/// How often [`ZenohArgs::open`] says it is still waiting for a router.
+pub const WAITING_LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(5);
 
 fn json_list(items: &[String]) -> String {
     let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
@@ -178,6 +200,8 @@ mod tests {
             "[\"tcp/127.0.0.1:7002\"]"
         );
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(c.get_json("connect/timeout_ms").unwrap(), "-1");
+        assert_eq!(c.get_json("connect/exit_on_failure").unwrap(), "false");
         assert_eq!(
             c.get_json("transport/link/rx/max_message_size").unwrap(),
             MAX_MESSAGE_BYTES.to_string()

@@ -31,7 +31,8 @@ use actor::Actor;
 use agents::hash::stream_seed;
 use anyhow::Context;
 use keyexprs::runtime::{
-    fetch_latest_policy, wait_for_stop, BatchSender, LearnerPresence, SenderConfig,
+    claim_id, fetch_latest_policy, wait_for_stop, BatchSender, LearnerPresence, SenderConfig,
+    ID_CLAIM_GRACE,
 };
 use keyexprs::{BatchStamp, FleetKeys, PolicyGate, Role, Source};
 use policy_slot::PolicySlot;
@@ -66,11 +67,7 @@ pub async fn run(args: WorkerArgs) -> anyhow::Result<WorkerSummary> {
     }));
 
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
-    let _token = session
-        .liveliness()
-        .declare_token(keys.alive(Role::Sim, &args.id)?)
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
+    let _token = claim_id(&session, &keys, Role::Sim, &args.id, ID_CLAIM_GRACE).await?;
     let (learners, _learner_watch) = LearnerPresence::watch(&session, &keys)
         .await
         .map_err(anyhow::Error::from_boxed)?;
