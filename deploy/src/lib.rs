@@ -2,10 +2,11 @@
 //!
 //! - [`acl`]: the access-control list of a fleet, node by node (`snakectl acl`).
 //! - [`cmd`]: the `snakectl` subcommands, one file each (`up`, `watch`, `status`, `top`,
-//!   `acl`, `router`, `record`, `replay`, `render`, `faults`, and `learner`, `sim-worker`,
+//!   `acl`, `router`, `record`, `replay`, `render`, `faults`, `relay`, and `learner`, `sim-worker`,
 //!   `robot-bridge` running those crates' nodes).
-//! - [`faults`]: the fault suite (its cluster, the tap, the hostile floods, the cut proxy,
-//!   the report).
+//! - [`faults`]: the fault suite (its cluster, the tap, the hostile floods, the report).
+//! - [`relay`]: a TCP relay standing in for a link (delay, jitter, stalls, cuts).
+//! - [`lab`]: test hosts on one machine, one network namespace each.
 //! - [`snakelog`]: the `.snakelog` recording format that `record` writes and `replay` reads.
 //!
 //! The Zenoh configs for real deployments (router, peer, client, access control) are in
@@ -14,4 +15,6 @@
 pub mod acl;
 pub mod cmd;
 pub mod faults;
+pub mod lab;
+pub mod relay;
 pub mod snakelog;

@@ -7,6 +7,7 @@ mod estop;
 mod faults;
 mod learner;
 mod record;
+mod relay;
 mod render;
 mod replay;
 mod router;
@@ -20,6 +21,7 @@ mod watch;
 pub use acl::AclArgs;
 pub use estop::{EStopArgs, EStopCommand, EStopSummary};
 pub use record::{RecordArgs, RecordSummary};
+pub use relay::RelayArgs;
 pub use render::{learned_cells, RenderArgs, Rendered};
 pub use replay::{ReplayArgs, ReplaySummary};
 pub use router::{open_router, RouterArgs};
@@ -88,6 +90,9 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Draw a live learner's learned type map beside the true terrain map (SVG + CSV).
     Render(RenderArgs),
+    /// Relay TCP to another address with a shaped link: delay, jitter and stalls (for
+    /// testing a fleet across hosts).
+    Relay(RelayArgs),
 }
 
 impl Command {
@@ -108,6 +113,7 @@ impl Command {
             Command::Record(args) => Ok(print_summary(&record::run(&args).await?)?),
             Command::Replay(args) => Ok(print_summary(&replay::run(&args).await?)?),
             Command::Render(args) => render::run(&args).await.map(drop),
+            Command::Relay(args) => relay::run(&args).await,
         }
     }
 }

@@ -102,7 +102,6 @@
 mod cluster;
 mod flood;
 mod journal_files;
-mod proxy;
 mod report;
 mod suite;
 mod tally;
@@ -113,12 +112,12 @@ pub use report::{FaultReport, Recovery};
 pub use suite::Fault;
 
 use crate::cmd::{open_router, JsonOut};
+use crate::relay::Relay;
 use anyhow::Context;
 use cluster::{Cluster, Nodes, FLEET};
 use keyexprs::runtime::free_port;
 use keyexprs::runtime::ZenohArgs;
 use keyexprs::FleetKeys;
-use proxy::Proxy;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -200,7 +199,7 @@ pub async fn run(args: &FaultArgs) -> anyhow::Result<FaultReport> {
     )
     .await?;
     let edge_port = free_port()?;
-    let proxy = Proxy::start(([127, 0, 0, 1], edge_port).into()).await?;
+    let proxy = Relay::start(([127, 0, 0, 1], edge_port).into()).await?;
     let obs = Arc::new(Mutex::new(Observed::default()));
     let _subs = subscribe(&router, &keys, &obs).await?;
 

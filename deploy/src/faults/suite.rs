@@ -3,12 +3,12 @@
 
 use super::cluster::{Cluster, Nodes, CUT_OFF, ROBOT, SENDERS, WORKERS};
 use super::flood::{flood, Target};
-use super::proxy::Proxy;
 use super::report::FaultReport;
 use super::tap::{
     acked_beyond, journal_bytes, lock, max_policy, recent, robot_killed, tap_marks, Observed,
 };
 use super::FaultArgs;
+use crate::relay::Relay;
 use keyexprs::FleetKeys;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -103,7 +103,7 @@ impl Fault {
 pub(super) struct Rig<'a> {
     pub cluster: &'a mut Cluster,
     pub nodes: &'a mut Nodes,
-    pub proxy: &'a Proxy,
+    pub proxy: &'a Relay,
     pub obs: &'a Mutex<Observed>,
     /// The tap router's session (floods are sent from it).
     pub router: &'a zenoh::Session,
