@@ -24,8 +24,8 @@ const ROUTER_PORT: u16 = 7447;
 const SITE_RELAY_PORT: u16 = 7448;
 const ROBOT_RELAY_PORT: u16 = 7449;
 const FLEET: &str = "lab";
-const SITE_A: [&str; 2] = ["a0", "a1"];
-const SITE_B: [&str; 2] = ["b0", "b1"];
+const SITE_A: [&str; 2] = ["hosta-w0", "hosta-w1"];
+const SITE_B: [&str; 2] = ["hostb-w0", "hostb-w1"];
 
 fn snakectl() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_snakectl"))
