@@ -1,6 +1,7 @@
 //! Benchmark of one learner update (one EM sweep plus a warm-started planning update) for
 //! SC-Rmax on the 16x16 grid and on the 2048-state heading grid (9 actions, 27 outcomes),
-//! and of SC-Rmax learning `K` (CRP reclustering plus the same planning) on the 2048 states.
+//! and of SC-Rmax learning `K` (CRP reclustering plus the same planning) on the 2048 states;
+//! also both on the snake MDP's states (cells x 4 headings) of a 4x and a 16x larger arena.
 //! SC-Rmax runs with its default `model-bonus` exploration and, on the same counts in the same
 //! run, with the paper's `rmax-state`, so the cost of the bonus is a ratio of one run.
 //! Prints the figures; `--json PATH` writes them as one JSON object.
@@ -125,6 +126,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let auto = ScRmaxAuto::new(&big.env, ScRmaxAutoConfig::new(M))?;
     let (a50, a90, amax, a_k) = time_updates(&big.env, auto, big_counts, args.reps);
 
+    // The snake MDP's state space (8 x 8 cells x 4 headings), and on a 4x and a 16x larger
+    // arena: 256, 1024 and 4096 states, K = 4 told and learned (deploy/README.md, "Scale").
+    let mut arenas = serde_json::Map::new();
+    for (name, side) in [("snake_arena_x1", 8), ("snake_arena_x4", 16), ("snake_arena_x16", 32)] {
+        let arena = PlantedModel::plant(heading_grid(side, side, 4)?, 4, 64, 11);
+        let counts = arena.sample_counts(20, 5)?;
+        let (told, _, _, _) =
+            time_updates(&arena.env, fixed(&arena.env, 4)?, counts.clone(), args.reps);
+        let auto = ScRmaxAuto::new(&arena.env, ScRmaxAutoConfig::new(M))?;
+        let (learned, _, _, _) = time_updates(&arena.env, auto, counts, args.reps);
+        let n = arena.env.ram.spec().n_states;
+        println!("{name} ({n} states): update median {told:.3} ms, auto {learned:.3} ms");
+        arenas.insert(
+            name.to_owned(),
+            json!({ "n_states": n, "update_ms": told, "auto_update_ms": learned }),
+        );
+    }
+
     let out = json!({
         "grid16_update_ms": g50,
         "grid16_update_p90_ms": g90,
@@ -141,6 +160,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "s2048_rmax_state_update_ms": bp50,
         "s2048_model_bonus_over_rmax_state_ratio": b50 / bp50,
         "s2048_auto_n_types": a_k,
+        "snake_arenas": arenas,
         "reps": args.reps,
         "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition, model-bonus exploration unless named rmax_state; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state; s2048_auto: ScRmaxAuto::update (CRP reassignment of the changed state, a full sweep every 20 updates, split/merge every 100, refresh, the same planning) on the same counts, K learned",
     });
