@@ -3,10 +3,12 @@
 //! router host, a learner host, two sim sites with two workers each, a robot host with the
 //! bridge on the virtual robot, and a watcher host. Both sim sites reach the router through
 //! a relay with 20 ± 5 ms of one-way delay; the robot's link has the same delay, stalls for
-//! 1 s in every 6 s and is rate-limited to 1 Mbit/s with `tbf`.
+//! 1 s in every 6 s and is rate-limited to 1 Mbit/s with `tbf`; the watcher watches through
+//! the sites' relay.
 //!
 //! What must hold there:
 //! - every node is started before the router, and all of them connect once it is up;
+//! - the links are shaped: no policy reaches the watcher sooner than the shortest delay;
 //! - site B is cut off for 10 s (its link down) and rejoins: a newer policy reaches both of
 //!   its workers;
 //! - exactly once: at the end, the learner's count of each sender's transitions equals what
@@ -87,7 +89,7 @@ fn worker_policy(dir: &Path, worker: &str) -> u64 {
 
 /// SIGTERMs `child`, waits for a clean exit and returns its summary line.
 fn summary(child: &mut ChildProc, dir: &Path) -> serde_json::Value {
-    let status = child.stop(Duration::from_secs(30));
+    let status = child.stop(Duration::from_secs(45));
     let log = std::fs::read_to_string(dir.join(format!("{}.log", child.name))).unwrap_or_default();
     assert!(
         status.is_some_and(|s| s.success()),
@@ -148,8 +150,11 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
                 "2",
                 "--resend-after-ms",
                 "1000",
+                // After a partition a worker may have to reconnect before its last acks
+                // come back: Zenoh closes a link blocked for 5 s, and TCP's backoff can hold
+                // a link that long after it is up again.
                 "--drain-ms",
-                "10000",
+                "30000",
             ]));
             workers.push(run(site, id, a, &dir));
         }
@@ -166,7 +171,7 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
     bridge_args.extend(client(&robot_link));
     let mut bridge = run(&robot, "pi", bridge_args, &dir);
     let mut watch_args = strings(&["watch", "policy", "--json"]);
-    watch_args.extend(client(&direct));
+    watch_args.extend(client(&site_link));
     nodes.push(run(&watcher, "watcher", watch_args, &dir));
 
     std::thread::sleep(Duration::from_secs(2));
@@ -220,6 +225,8 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
         },
     );
 
+    let t0 = Instant::now();
+    println!("connected");
     // Site B is cut off for 10 s, then rejoins: a newer policy reaches both its workers.
     site_b.set_link(false).unwrap();
     std::thread::sleep(Duration::from_secs(10));
@@ -231,12 +238,36 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
         &dir,
         || SITE_B.iter().all(|w| worker_policy(&dir, w) > at_restore),
     );
+    println!("site B rejoined {:?} after the cut", t0.elapsed());
     let (_, sim_before, _) = watched(&dir);
     wait(
         Duration::from_secs(60),
         "learning did not go on after the partition",
         &dir,
         || watched(&dir).1 > sim_before,
+    );
+
+    // The watcher's link delays what it sees: no policy reaches it sooner than the link's
+    // shortest one-way delay (15 ms) after the learner issued it (the first one it printed
+    // came from `policy/latest`, issued before the watcher asked: left out).
+    let mut ages: Vec<u64> = lines(&dir, "watcher")
+        .iter()
+        .skip(1)
+        .filter_map(|p| p["age_ms"].as_u64())
+        .collect();
+    ages.sort_unstable();
+    assert!(ages.len() >= 5, "the watcher saw {} policies", ages.len());
+    assert!(
+        ages[0] >= 15,
+        "a policy arrived {} ms after it was issued",
+        ages[0]
+    );
+    println!(
+        "policy age at the watcher over the 20 ± 5 ms link: min {} ms, median {} ms, max {} ms ({} policies)",
+        ages[0],
+        ages[ages.len() / 2],
+        ages[ages.len() - 1],
+        ages.len()
     );
 
     // Exactly once: each sender's acknowledged transitions are what the learner counts.
@@ -247,6 +278,7 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
         acked.push((w.name.clone(), s["acked_transitions"].as_u64().unwrap()));
         resent.push((w.name.clone(), s["batches_resent"].as_u64().unwrap()));
     }
+    println!("workers stopped {:?} after the cut", t0.elapsed());
     let s = summary(&mut bridge, &dir);
     assert_eq!(s["buffered_batches"], 0, "pi: {s}");
     let real_acked = s["acked_transitions"].as_u64().unwrap();

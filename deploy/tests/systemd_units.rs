@@ -56,7 +56,10 @@ fn every_unit_runs_a_command_line_the_code_accepts_under_its_own_user() {
         assert_eq!(value(&unit, "Restart"), Some("always"), "{name}");
         assert!(value(&unit, "StateDirectory").is_some(), "{name}");
         let user = value(&unit, "User").unwrap_or_else(|| panic!("{name}: no User"));
-        assert!(users.insert(user.to_owned()), "{name}: user {user} is shared");
+        assert!(
+            users.insert(user.to_owned()),
+            "{name}: user {user} is shared"
+        );
         assert!(
             args.iter().any(|a| a == "--zenoh-config" || a == "--vent"),
             "{name}: no Zenoh config"

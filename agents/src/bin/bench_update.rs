@@ -129,7 +129,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The snake MDP's state space (8 x 8 cells x 4 headings), and on a 4x and a 16x larger
     // arena: 256, 1024 and 4096 states, K = 4 told and learned (deploy/README.md, "Scale").
     let mut arenas = serde_json::Map::new();
-    for (name, side) in [("snake_arena_x1", 8), ("snake_arena_x4", 16), ("snake_arena_x16", 32)] {
+    for (name, side) in [
+        ("snake_arena_x1", 8),
+        ("snake_arena_x4", 16),
+        ("snake_arena_x16", 32),
+    ] {
         let arena = PlantedModel::plant(heading_grid(side, side, 4)?, 4, 64, 11);
         let counts = arena.sample_counts(20, 5)?;
         let (told, _, _, _) =

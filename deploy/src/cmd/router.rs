@@ -188,6 +188,12 @@ mod tests {
                 "false",
                 "{f}"
             );
+            assert_eq!(
+                c.get_json("transport/link/tx/queue/congestion_control/block/wait_before_close")
+                    .unwrap(),
+                keyexprs::runtime::NODE_BLOCK_WAIT_US.to_string(),
+                "{f}"
+            );
         }
     }
 

@@ -1,5 +1,7 @@
 //! `snakectl watch policy`: prints each policy version as it arrives (the latest one first,
-//! from `policy/latest`, then every publication on `policy`).
+//! from `policy/latest`, then every publication on `policy`), with its age: how long after
+//! the learner issued it it arrived (both clocks the wall clock, so across hosts it is only
+//! as good as their clock sync).
 
 use keyexprs::runtime::ZenohArgs;
 use keyexprs::{decode, FleetKeys, Policy};
@@ -22,11 +24,13 @@ pub enum WatchArgs {
     },
 }
 
-/// One line about a policy: human-readable, or its JSON view without the per-state vectors.
-fn describe(p: &Policy, json: bool) -> String {
+/// One line about a policy that arrived `age_ms` after the learner issued it:
+/// human-readable, or its JSON view without the per-state vectors.
+fn describe(p: &Policy, age_ms: u64, json: bool) -> String {
     if json {
         serde_json::json!({
             "version": p.version,
+            "age_ms": age_ms,
             "agent": p.agent,
             "known_fraction": p.known_fraction(),
             "n_types": p.n_types,
@@ -36,13 +40,14 @@ fn describe(p: &Policy, json: bool) -> String {
         .to_string()
     } else {
         format!(
-            "policy v{:<6} {:<16} known {:5.1}%  types {}  sim {}  real {}",
+            "policy v{:<6} {:<16} known {:5.1}%  types {}  sim {}  real {}  age {} ms",
             p.version,
             p.agent,
             100.0 * p.known_fraction(),
             p.n_types,
             p.sim_transitions,
-            p.real_transitions
+            p.real_transitions,
+            age_ms
         )
     }
 }
@@ -88,9 +93,10 @@ pub(super) async fn run(what: &WatchArgs) -> anyhow::Result<()> {
         };
         match decode::<Policy>(&bytes) {
             Ok(p) if p.version > newest => {
+                let age_ms = keyexprs::unix_ms().saturating_sub(p.issued_at_unix_ms);
                 newest = p.version;
                 printed += 1;
-                println!("{}", describe(&p, json));
+                println!("{}", describe(&p, age_ms, json));
             }
             Ok(_) => {}
             Err(e) => tracing::warn!("undecodable policy: {e}"),

@@ -26,6 +26,6 @@ pub use logging::{init_logging, LogBudget};
 pub use panic::{exit_on_panic, EXIT_PANIC};
 pub use presence::LearnerPresence;
 pub use sender::{BatchSender, HeldBatch, ResendStore, SendError, SenderConfig, SenderCounters};
-pub use session::{Mode, ZenohArgs, MAX_MESSAGE_BYTES};
+pub use session::{Mode, ZenohArgs, MAX_MESSAGE_BYTES, NODE_BLOCK_WAIT_US};
 pub use stats::{publish_stats, watch_stats, NodeStats};
 pub use stop::{print_summary, wait_for_stop};

@@ -19,6 +19,21 @@ use zenoh::{Config, Session, Wait};
 /// value, and in every shipped config.
 pub const MAX_MESSAGE_BYTES: usize = 4 << 20;
 
+/// How long a node's blocking put (transitions, acks, policies) may wait for room on a
+/// link before Zenoh closes the link's session, µs: 15 s where Zenoh's default is 5 s. Set
+/// in every session [`ZenohArgs`] opens that is not a router, and in every shipped node
+/// config. Measured on a site cut off for 10 s (`deploy/tests/across_hosts.rs`): with 5 s,
+/// the worker closed its session while TCP still held the old link, reconnected, and the
+/// old link's failure a moment later closed the new session too; the router then refused
+/// its reconnections for longer than a 30 s drain, in about one run in three. With 15 s the
+/// old link has failed before the node closes, and the site rejoined 22-23 s after the cut
+/// in every run. Routers keep Zenoh's 5 s: a router blocked on one slow node holds back
+/// the others.
+pub const NODE_BLOCK_WAIT_US: u64 = 15_000_000;
+
+/// The config key of [`NODE_BLOCK_WAIT_US`].
+const BLOCK_WAIT_KEY: &str = "transport/link/tx/queue/congestion_control/block/wait_before_close";
+
 /// Zenoh's own default of `transport/link/rx/max_message_size`.
 const ZENOH_DEFAULT_MAX_MESSAGE: &str = "1073741824";
 
@@ -139,6 +154,9 @@ impl ZenohArgs {
         if let Some(m) = self.mode {
             c.insert_json5("mode", &format!("{:?}", m.as_str()))?;
         }
+        if c.get_json("mode")? != "\"router\"" {
+            c.insert_json5(BLOCK_WAIT_KEY, &NODE_BLOCK_WAIT_US.to_string())?;
+        }
         if !self.listen.is_empty() {
             c.insert_json5("listen/endpoints", &json_list(&self.listen))?;
         }
@@ -202,6 +220,14 @@ mod tests {
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("connect/timeout_ms").unwrap(), "-1");
         assert_eq!(c.get_json("connect/exit_on_failure").unwrap(), "false");
+        assert_eq!(
+            c.get_json(BLOCK_WAIT_KEY).unwrap(),
+            NODE_BLOCK_WAIT_US.to_string()
+        );
+        let router = ZenohArgs::router_on("f", "tcp/127.0.0.1:7003")
+            .config()
+            .unwrap();
+        assert_eq!(router.get_json(BLOCK_WAIT_KEY).unwrap(), "5000000");
         assert_eq!(
             c.get_json("transport/link/rx/max_message_size").unwrap(),
             MAX_MESSAGE_BYTES.to_string()
