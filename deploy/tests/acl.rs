@@ -38,6 +38,9 @@ async fn try_session_as(
     let mut c = args.config()?;
     c.insert_json5("transport/auth/usrpwd/user", &format!("{user:?}"))?;
     c.insert_json5("transport/auth/usrpwd/password", &format!("{password:?}"))?;
+    // A node waits for ever for a router that accepts it (ZenohArgs): a refused identity
+    // must give up, within the caller's bound, to be seen refused.
+    c.insert_json5("connect/timeout_ms", "3000")?;
     zenoh::open(c).await
 }
 

@@ -214,7 +214,10 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
         ("no client certificate", no_cert),
         ("plain tcp", plain_tcp),
     ];
-    for (what, cfg) in refused {
+    for (what, mut cfg) in refused {
+        // Every shipped config waits for ever for a router that accepts it (and Zenoh's
+        // open blocks its thread): a refused identity must give up to be seen refused.
+        cfg.insert_json5("connect/timeout_ms", "3000").unwrap();
         let started = Instant::now();
         let why = match tokio::time::timeout(REFUSAL_WAIT, zenoh::open(cfg)).await {
             Ok(Ok(_)) => panic!("a client with {what} opened a session"),
