@@ -162,25 +162,31 @@ mod tests {
             zenoh_config: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(f)),
             ..ZenohArgs::default()
         };
-        for f in [
-            "acl/router.json5",
-            "acl/router-tls.json5",
-            "zenoh-router.json5",
-        ] {
+        for f in ROUTER_CONFIGS {
             assert!(exposed(file(f), false).is_empty(), "{f}");
         }
     }
 
+    /// The shipped configs of nodes that are not routers, in `deploy/`.
+    const NODE_CONFIGS: [&str; 5] = [
+        "zenoh-peer.json5",
+        "zenoh-client.json5",
+        "pi/zenoh-pi.json5",
+        "acl/client.json5",
+        "acl/client-tls.json5",
+    ];
+
+    /// The shipped router configs, in `deploy/`.
+    const ROUTER_CONFIGS: [&str; 3] = [
+        "zenoh-router.json5",
+        "acl/router.json5",
+        "acl/router-tls.json5",
+    ];
+
     #[test]
     fn every_shipped_node_config_waits_for_its_router() {
         let dir = env!("CARGO_MANIFEST_DIR");
-        for f in [
-            "zenoh-peer.json5",
-            "zenoh-client.json5",
-            "pi/zenoh-pi.json5",
-            "acl/client.json5",
-            "acl/client-tls.json5",
-        ] {
+        for f in NODE_CONFIGS {
             let c = zenoh::Config::from_file(format!("{dir}/{f}")).unwrap();
             assert_eq!(c.get_json("connect/timeout_ms").unwrap(), "-1", "{f}");
             assert_eq!(
@@ -200,16 +206,7 @@ mod tests {
     #[test]
     fn every_shipped_config_caps_the_message_size() {
         let dir = env!("CARGO_MANIFEST_DIR");
-        for f in [
-            "zenoh-router.json5",
-            "zenoh-peer.json5",
-            "zenoh-client.json5",
-            "pi/zenoh-pi.json5",
-            "acl/router.json5",
-            "acl/router-tls.json5",
-            "acl/client.json5",
-            "acl/client-tls.json5",
-        ] {
+        for f in NODE_CONFIGS.into_iter().chain(ROUTER_CONFIGS) {
             let c = zenoh::Config::from_file(format!("{dir}/{f}")).unwrap();
             assert_eq!(
                 c.get_json("transport/link/rx/max_message_size").unwrap(),
