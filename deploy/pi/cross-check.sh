@@ -28,20 +28,22 @@ if cargo tree -p robot_bridge --target "$TARGET" "${PI_FEATURES[@]}" -e normal -
 fi
 
 is_aarch64() { [ "$(od -An -tx2 -j18 -N2 "$1" | tr -d ' ')" = "00b7" ]; }  # ELF e_machine
-echo "== cross-build (the Pi's binary)"
+echo "== cross-build (the Pi's binary) ($(date +%T))"
 START=$(date +%s)
 cargo build --release -p robot_bridge --target "$TARGET" "${PI_FEATURES[@]}" --bin robot-bridge
 BIN="target/$TARGET/release/robot-bridge"
 is_aarch64 "$BIN" || { echo "FAIL: $BIN is not an aarch64 binary" >&2; exit 1; }
 echo "pi binary: $(stat -c %s "$BIN") bytes, built in $(( $(date +%s) - START )) s"
 
-echo "== cross-build with the virtual robot, for the qemu smoke test"
+echo "== cross-build with the virtual robot, for the qemu smoke test ($(date +%T))"
 # (same target dir: the dependencies are shared; this binary replaces the Pi one, measured above)
 cargo build --release -p robot_bridge --target "$TARGET" --features rpi,virtual --bin robot-bridge
 is_aarch64 "$BIN" || { echo "FAIL: $BIN is not an aarch64 binary" >&2; exit 1; }
 
-echo "== smoke test under qemu-aarch64 against a learner on loopback"
-cargo build --release -p learner -p sim --bin learner --bin sim-worker
+echo "== smoke test under qemu-aarch64 against a learner on loopback ($(date +%T))"
+# The learner and the worker as snakectl runs them: the same build as deploy/faults/run.sh's,
+# so CI builds the host's binaries once.
+cargo build --release -p deploy --bin snakectl
 WORK=$(mktemp -d)
 PIDS=()
 cleanup() { for p in "${PIDS[@]}"; do kill -9 "$p" 2>/dev/null || true; done; rm -rf "$WORK"; }
@@ -50,13 +52,13 @@ PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); pr
 EP="tcp/127.0.0.1:$PORT"
 FLEET=cross
 # Durable (the bridge deletes journal records only on durable acks), its state in $WORK.
-target/release/learner --fleet $FLEET --env snake --listen "$EP" --publish-interval-ms 100 \
+target/release/snakectl learner --fleet $FLEET --env snake --listen "$EP" --publish-interval-ms 100 \
   --ack-interval-ms 200 --duration 60 --state-dir "$WORK/learner-state" \
   >"$WORK/learner.out" 2>"$WORK/learner.err" &
 PIDS+=($!)
 disown $!
 sleep 1
-target/release/sim-worker --fleet $FLEET --env snake --connect "$EP" --envs 1 --rate 30 \
+target/release/snakectl sim-worker --fleet $FLEET --env snake --connect "$EP" --envs 1 --rate 30 \
   --duration 3 --id w0 >"$WORK/worker.out" 2>"$WORK/worker.err"
 cat >"$WORK/bridge.json" <<JSON
 {"id":"pi","journal":{"dir":"$WORK/journal"},"policy_max_age_s":60,

@@ -9,19 +9,15 @@
 mod common;
 
 use common::acl::{
-    count_received, forged_policy, instantiate, put_controls, put_forged_batch,
-    start_learner_and_worker, stop_and_check_the_learner, worker_versions, Lab, ALLOWED_VERSION,
+    count_received, forged_policy, put_controls, put_forged_batch, start_learner_and_worker,
+    stop_and_check_the_learner, worker_versions, Lab, ALLOWED_VERSION,
 };
+use common::tls::{client_config, Authority, CertFiles};
 use common::Cluster;
 use keyexprs::runtime::ZenohArgs;
 use keyexprs::{decode, FleetKeys, Policy, Source};
-use rcgen::{
-    BasicConstraints, CertificateParams, CertifiedIssuer, DistinguishedName, DnType,
-    ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose,
-};
-use std::io::Write;
-use std::os::unix::fs::OpenOptionsExt;
-use std::path::{Path, PathBuf};
+use rcgen::ExtendedKeyUsagePurpose;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 const FLEET: &str = "acltls";
@@ -29,100 +25,9 @@ const FLEET: &str = "acltls";
 /// How long an identity the router must refuse is given to open a session.
 const REFUSAL_WAIT: Duration = Duration::from_secs(10);
 
-/// A certificate authority of its own: the lab's, or an impostor's.
-struct Authority(CertifiedIssuer<'static, KeyPair>);
-
-/// A certificate and its private key, as PEM files.
-struct CertFiles {
-    cert: PathBuf,
-    key: PathBuf,
-}
-
-impl Authority {
-    /// A fresh self-signed CA named `name`; its certificate is written to `<dir>/<name>.pem`.
-    fn new(name: &str, dir: &Path) -> (Self, PathBuf) {
-        let mut params = CertificateParams::default();
-        params.distinguished_name = DistinguishedName::new();
-        params.distinguished_name.push(DnType::CommonName, name);
-        params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-        params.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
-        let ca = CertifiedIssuer::self_signed(params, KeyPair::generate().unwrap()).unwrap();
-        let path = dir.join(format!("{name}.pem"));
-        std::fs::write(&path, ca.pem()).unwrap();
-        (Authority(ca), path)
-    }
-
-    /// A certificate with common name `cn` and the given subjectAltNames for `purpose`,
-    /// written to `<dir>/<file>.pem` and `<dir>/<file>.key` (mode 600).
-    fn issue(
-        &self,
-        cn: &str,
-        alt_names: &[&str],
-        purpose: ExtendedKeyUsagePurpose,
-        dir: &Path,
-        file: &str,
-    ) -> CertFiles {
-        let mut params =
-            CertificateParams::new(alt_names.iter().map(|s| s.to_string()).collect::<Vec<_>>())
-                .unwrap();
-        params.distinguished_name = DistinguishedName::new();
-        params.distinguished_name.push(DnType::CommonName, cn);
-        params.key_usages = vec![KeyUsagePurpose::DigitalSignature];
-        params.extended_key_usages = vec![purpose];
-        params.use_authority_key_identifier_extension = true;
-        let key = KeyPair::generate().unwrap();
-        let cert = params.signed_by(&key, &*self.0).unwrap();
-        let files = CertFiles {
-            cert: dir.join(format!("{file}.pem")),
-            key: dir.join(format!("{file}.key")),
-        };
-        std::fs::write(&files.cert, cert.pem()).unwrap();
-        std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .mode(0o600)
-            .open(&files.key)
-            .and_then(|mut f| f.write_all(key.serialize_pem().as_bytes()))
-            .unwrap();
-        files
-    }
-}
-
-/// The shipped client-tls.json5 for `user` with `password` and certificate `cert`,
-/// connecting to the router on 127.0.0.1:`port`, written to `<dir>/<name>.json5`.
-fn client_config(
-    dir: &Path,
-    name: &str,
-    port: u16,
-    (user, password): (&str, &str),
-    ca: &Path,
-    cert: &CertFiles,
-) -> PathBuf {
-    let out = dir.join(format!("{name}.json5"));
-    instantiate(
-        "acl/client-tls.json5",
-        &[
-            ("ROUTER_HOST:7447", &format!("127.0.0.1:{port}")),
-            ("\"USER\"", &format!("{user:?}")),
-            ("PASSWORD", password),
-            ("CA_FILE", &ca.display().to_string()),
-            ("NODE_CERT_FILE", &cert.cert.display().to_string()),
-            ("NODE_KEY_FILE", &cert.key.display().to_string()),
-        ],
-        &out,
-    );
-    out
-}
-
 /// Opens a session from a client config file, as a node's `--zenoh-config` does.
 async fn open(config: &Path) -> zenoh::Result<zenoh::Session> {
-    ZenohArgs {
-        fleet: FLEET.into(),
-        zenoh_config: Some(config.to_owned()),
-        ..ZenohArgs::default()
-    }
-    .open()
-    .await
+    common::tls::open(FLEET, config).await
 }
 
 /// The versions of the policies `sub` has received, and receives for `wait` more.
@@ -158,19 +63,26 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     let router_cert = lab.issue(
         "router",
         &["127.0.0.1", "localhost"],
-        ExtendedKeyUsagePurpose::ServerAuth,
+        &[ExtendedKeyUsagePurpose::ServerAuth],
         &dir,
         "router",
     );
-    let client = ExtendedKeyUsagePurpose::ClientAuth;
+    let client = [ExtendedKeyUsagePurpose::ClientAuth];
     let certs: Vec<(&str, CertFiles)> = ["learner", "w0", "control", "watcher"]
         .into_iter()
-        .map(|node| (node, lab.issue(node, &[], client.clone(), &dir, node)))
+        .map(|node| (node, lab.issue(node, &[], &client, &dir, node)))
         .collect();
     let cert = |node: &str| &certs.iter().find(|(r, _)| *r == node).unwrap().1;
     let user = |node: &'static str| (node, creds.password(node));
     let config = |name: &str, node: &'static str| {
-        client_config(&dir, name, port, user(node), &ca, cert(node))
+        client_config(
+            &dir,
+            name,
+            &format!("127.0.0.1:{port}"),
+            user(node),
+            &ca,
+            cert(node),
+        )
     };
 
     let _router = rig.start_router(
@@ -192,8 +104,15 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
 
     // (c, d) No session without a certificate of the lab CA, and none over plain tcp, even
     // with the right password (the sim's config, cert and password opened a session above).
-    let impostor_cert = rogue.issue("learner", &[], client.clone(), &dir, "impostor");
-    let impostor = client_config(&dir, "impostor", port, user("learner"), &ca, &impostor_cert);
+    let impostor_cert = rogue.issue("learner", &[], &client, &dir, "impostor");
+    let impostor = client_config(
+        &dir,
+        "impostor",
+        &format!("127.0.0.1:{port}"),
+        user("learner"),
+        &ca,
+        &impostor_cert,
+    );
     let mut no_cert = zenoh::Config::from_file(&sim_cfg).unwrap();
     no_cert
         .insert_json5("transport/link/tls/enable_mtls", "false")
@@ -232,7 +151,14 @@ async fn mutual_tls_admits_lab_certificates_and_keeps_the_acl() {
     // password but the watcher's certificate (it matches no subject: everything is denied).
     let keys = FleetKeys::new(FLEET).unwrap();
     let sim = open(&config("control", "control")).await.unwrap();
-    let mixed_cfg = client_config(&dir, "mixed", port, user("learner"), &ca, cert("watcher"));
+    let mixed_cfg = client_config(
+        &dir,
+        "mixed",
+        &format!("127.0.0.1:{port}"),
+        user("learner"),
+        &ca,
+        cert("watcher"),
+    );
     let mixed = open(&mixed_cfg).await.unwrap();
     let learner_user = open(&config("learner-session", "learner")).await.unwrap();
     // Every policy a sim-role subscriber is handed (the worker reports only those it

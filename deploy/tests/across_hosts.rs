@@ -4,7 +4,10 @@
 //! bridge on the virtual robot, and a watcher host. Both sim sites reach the router through
 //! a relay with 20 ± 5 ms of one-way delay; the robot's link has the same delay, stalls for
 //! 1 s in every 6 s and is rate-limited to 1 Mbit/s with `tbf`; the watcher watches through
-//! the sites' relay.
+//! the sites' relay. The router is the access-controlled one of deploy/README.md: mutual TLS
+//! plus a password per node, with the list `snakectl acl` writes for the roster below, and
+//! every node reaches it through its own copy of the shipped `client-tls.json5` (throwaway
+//! certificates and passwords, made at run time).
 //!
 //! What must hold there:
 //! - every node is started before the router, and all of them connect once it is up;
@@ -17,8 +20,13 @@
 //! Needs root (namespaces): without them the test fails and says why; it never falls back to
 //! loopback.
 
+mod common;
+
+use common::acl::{write_router_config, Credentials};
+use common::tls::{client_config, Authority};
 use deploy::lab::{Host, Lab};
 use keyexprs::runtime::ChildProc;
+use rcgen::ExtendedKeyUsagePurpose;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -28,6 +36,16 @@ const ROBOT_RELAY_PORT: u16 = 7449;
 const FLEET: &str = "lab";
 const SITE_A: [&str; 2] = ["hosta-w0", "hosta-w1"];
 const SITE_B: [&str; 2] = ["hostb-w0", "hostb-w1"];
+/// The roster of deploy/README.md's "Three sites under systemd".
+const NODES: [&str; 7] = [
+    "learner:learner",
+    "sim:hosta-w0",
+    "sim:hosta-w1",
+    "sim:hostb-w0",
+    "sim:hostb-w1",
+    "robot:pi",
+    "watcher:laptop",
+];
 
 fn snakectl() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_snakectl"))
@@ -37,9 +55,14 @@ fn strings(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| s.to_string()).collect()
 }
 
-/// A client of the router at `endpoint`.
-fn client(endpoint: &str) -> Vec<String> {
-    strings(&["--fleet", FLEET, "--connect", endpoint, "--mode", "client"])
+/// A node of the fleet whose only way in is its client config `config`.
+fn client(config: &Path) -> Vec<String> {
+    strings(&[
+        "--fleet",
+        FLEET,
+        "--zenoh-config",
+        &config.display().to_string(),
+    ])
 }
 
 /// `snakectl <args>` in `host`.
@@ -116,15 +139,46 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
     let watcher = lab.host("watcher", 6).unwrap();
     robot.limit_rate(1000, 16 << 10, 500).unwrap();
 
-    let direct = router.endpoint(ROUTER_PORT);
-    let site_link = router.endpoint(SITE_RELAY_PORT);
-    let robot_link = router.endpoint(ROBOT_RELAY_PORT);
+    // The lab's CA, the router's certificate (its address in the subjectAltName), one
+    // client certificate and password per node, and each node's client config for the
+    // port it reaches the router on (direct, or one of the relays).
+    let (ca_cert, ca) = Authority::new("lab-ca", &dir);
+    let server = [ExtendedKeyUsagePurpose::ServerAuth];
+    let router_cert = ca_cert.issue("router", &[&router.addr], &server, &dir, "router");
+    let ids: Vec<&'static str> = NODES.iter().map(|n| n.split_once(':').unwrap().1).collect();
+    let creds = Credentials::for_users(&ids);
+    let config = |id: &'static str, port: u16| {
+        let cert = ca_cert.issue(id, &[], &[ExtendedKeyUsagePurpose::ClientAuth], &dir, id);
+        let host = format!("{}:{port}", router.addr);
+        client_config(&dir, id, &host, (id, creds.password(id)), &ca, &cert)
+    };
+    let users = dir.join("users.txt");
+    creds.write_dictionary(&users, &ids);
+    let router_config = dir.join("router.json5");
+    let listen = format!("tls/{}:{ROUTER_PORT}", router.addr);
+    let (users, ca_file) = (users.display().to_string(), ca.display().to_string());
+    let (cert, key) = (
+        router_cert.cert.display().to_string(),
+        router_cert.key.display().to_string(),
+    );
+    write_router_config(
+        &dir,
+        &router_config,
+        &["--fleet", FLEET, "--link", "tls", "--listen", &listen],
+        &NODES,
+        &[
+            ("USERS_FILE", &users),
+            ("CA_FILE", &ca_file),
+            ("ROUTER_CERT_FILE", &cert),
+            ("ROUTER_KEY_FILE", &key),
+        ],
+    );
     let mut nodes: Vec<ChildProc> = Vec::new();
 
     // Every node first, the router last.
     let state = dir.join("learner-state").display().to_string();
     let mut learner_args = strings(&["learner", "--env", "snake", "--id", "learner"]);
-    learner_args.extend(client(&direct));
+    learner_args.extend(client(&config("learner", ROUTER_PORT)));
     learner_args.extend(strings(&[
         "--state-dir",
         &state,
@@ -142,7 +196,7 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
         for (i, id) in ids.iter().enumerate() {
             let seed = (10 * k + i).to_string();
             let mut a = strings(&["sim-worker", "--env", "snake", "--id", id, "--seed", &seed]);
-            a.extend(client(&site_link));
+            a.extend(client(&config(id, SITE_RELAY_PORT)));
             a.extend(strings(&[
                 "--rate",
                 "100",
@@ -159,19 +213,23 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
             workers.push(run(site, id, a, &dir));
         }
     }
-    let config = dir.join("bridge.json");
+    let bridge_config = dir.join("bridge.json");
     let json = serde_json::json!({
         "id": "pi",
         "stats_interval_ms": 200,
         "journal": { "dir": dir.join("journal") },
         "hardware": { "virtual": { "speedup": 5 } },
     });
-    std::fs::write(&config, json.to_string()).unwrap();
-    let mut bridge_args = strings(&["robot-bridge", "--config", &config.display().to_string()]);
-    bridge_args.extend(client(&robot_link));
+    std::fs::write(&bridge_config, json.to_string()).unwrap();
+    let mut bridge_args = strings(&[
+        "robot-bridge",
+        "--config",
+        &bridge_config.display().to_string(),
+    ]);
+    bridge_args.extend(client(&config("pi", ROBOT_RELAY_PORT)));
     let mut bridge = run(&robot, "pi", bridge_args, &dir);
     let mut watch_args = strings(&["watch", "policy", "--json"]);
-    watch_args.extend(client(&site_link));
+    watch_args.extend(client(&config("laptop", SITE_RELAY_PORT)));
     nodes.push(run(&watcher, "watcher", watch_args, &dir));
 
     std::thread::sleep(Duration::from_secs(2));
@@ -186,9 +244,8 @@ fn a_fleet_on_six_hosts_learns_over_slow_stalling_links_and_rejoins_after_a_part
             "router",
             "--fleet",
             FLEET,
-            "--listen",
-            &direct,
-            "--insecure",
+            "--zenoh-config",
+            &router_config.display().to_string(),
         ]),
         &dir,
     ));

@@ -5,8 +5,9 @@ use crate::model::{ActionId, OutcomeId, RamSpec, StateId};
 use crate::model::{Displacement, RamError};
 use serde::{Deserialize, Serialize};
 
-/// One observed relocation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// One observed relocation. The default is state 0, action 0, outcome 0, reward 0 and no
+/// displacement: a valid grid transition, for tests and benchmarks that need any one.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Transition {
     /// The state acted in.
     pub state: StateId,

@@ -3,9 +3,11 @@
 //! foreground (the same as their own binaries).
 
 mod acl;
+mod bench_fleet;
 mod estop;
 mod faults;
 mod learner;
+mod link_probe;
 mod record;
 mod relay;
 mod render;
@@ -19,7 +21,9 @@ mod up;
 mod watch;
 
 pub use acl::AclArgs;
+pub use bench_fleet::BenchFleetArgs;
 pub use estop::{EStopArgs, EStopCommand, EStopSummary};
+pub use link_probe::LinkProbeArgs;
 pub use record::{RecordArgs, RecordSummary};
 pub use relay::RelayArgs;
 pub use render::{learned_cells, RenderArgs, Rendered};
@@ -93,6 +97,16 @@ pub enum Command {
     /// Relay TCP to another address with a shaped link: delay, jitter and stalls (for
     /// testing a fleet across hosts).
     Relay(RelayArgs),
+    /// Raw Zenoh over a link, no learner: put stamped payloads, or count them and their
+    /// one-way delay (what a link carries, to compare a fleet against).
+    LinkProbe {
+        #[command(subcommand)]
+        end: LinkProbeArgs,
+    },
+    /// Measure a fleet across a shaped link against the link itself: policy propagation
+    /// against raw Zenoh's delay, ingest against raw Zenoh's throughput (needs root: it
+    /// makes network namespaces).
+    BenchFleet(BenchFleetArgs),
 }
 
 impl Command {
@@ -114,6 +128,8 @@ impl Command {
             Command::Replay(args) => Ok(print_summary(&replay::run(&args).await?)?),
             Command::Render(args) => render::run(&args).await.map(drop),
             Command::Relay(args) => relay::run(&args).await,
+            Command::LinkProbe { end } => link_probe::run(&end).await,
+            Command::BenchFleet(args) => bench_fleet::run(&args).await,
         }
     }
 }

@@ -177,11 +177,23 @@ mod tests {
     ];
 
     /// The shipped router configs, in `deploy/`.
-    const ROUTER_CONFIGS: [&str; 3] = [
+    const ROUTER_CONFIGS: [&str; 5] = [
         "zenoh-router.json5",
         "acl/router.json5",
         "acl/router-tls.json5",
+        "acl/site-a.json5",
+        "acl/site-b.json5",
     ];
+
+    #[test]
+    fn a_site_router_dials_its_hub_for_ever() {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        let c = zenoh::Config::from_file(format!("{dir}/acl/site-b.json5")).unwrap();
+        assert_eq!(c.get_json("connect/timeout_ms").unwrap(), "-1");
+        assert_eq!(c.get_json("connect/exit_on_failure").unwrap(), "false");
+        let hub = zenoh::Config::from_file(format!("{dir}/acl/site-a.json5")).unwrap();
+        assert_eq!(hub.get_json("connect/endpoints").unwrap(), "[]");
+    }
 
     #[test]
     fn every_shipped_node_config_waits_for_its_router() {
@@ -213,11 +225,10 @@ mod tests {
                 keyexprs::runtime::MAX_MESSAGE_BYTES.to_string(),
                 "{f}"
             );
+            // Only a config with access control listens beyond loopback.
             let listen = c.get_json("listen/endpoints").unwrap();
-            assert!(
-                !listen.contains("0.0.0.0") || f.starts_with("acl/router"),
-                "{f}: {listen}"
-            );
+            let acl = c.get_json("access_control/enabled").unwrap() == "true";
+            assert!(!listen.contains("0.0.0.0") || acl, "{f}: {listen}");
         }
     }
 }

@@ -30,6 +30,7 @@ fn describe(p: &Policy, age_ms: u64, json: bool) -> String {
     if json {
         serde_json::json!({
             "version": p.version,
+            "issued_at_unix_ms": p.issued_at_unix_ms,
             "age_ms": age_ms,
             "agent": p.agent,
             "known_fraction": p.known_fraction(),

@@ -252,13 +252,7 @@ impl Target {
     fn oversize_batch(&self, worker: &str, rng: &mut impl Rng) -> Vec<u8> {
         let stamp = self.new_stamp((Source::Sim, worker), rng);
         let mut ts = PackedTransitions::default();
-        let t = Transition {
-            state: 0,
-            action: 0,
-            outcome: 0,
-            reward: 0.0,
-            displacement: None,
-        };
+        let t = Transition::default();
         let mut bytes = Vec::new();
         while bytes.len() <= MAX_MESSAGE_BYTES {
             for _ in 0..ts.len().max(1 << 16) {

@@ -30,13 +30,19 @@ pub const NODES: [&str; 7] = [
 pub struct Credentials(Vec<(&'static str, String)>);
 
 impl Credentials {
+    /// A password for each node of [`NODES`].
     pub fn generate() -> Self {
+        let users: Vec<&'static str> = NODES.iter().map(|n| n.split_once(':').unwrap().1).collect();
+        Credentials::for_users(&users)
+    }
+
+    /// A password for each of `users`.
+    pub fn for_users(users: &[&'static str]) -> Self {
         let mut rng = rand::rng();
         Credentials(
-            NODES
+            users
                 .iter()
-                .map(|n| n.split_once(':').unwrap().1)
-                .map(|u| (u, Alphanumeric.sample_string(&mut rng, 24)))
+                .map(|u| (*u, Alphanumeric.sample_string(&mut rng, 24)))
                 .collect(),
         )
     }
@@ -45,12 +51,13 @@ impl Credentials {
         &self.0.iter().find(|(u, _)| *u == user).unwrap().1
     }
 
-    /// Writes the router's `user:password` dictionary to `dir/users.txt`; returns its path.
-    pub fn write_dictionary(&self, dir: &Path) -> PathBuf {
-        let users = dir.join("users.txt");
-        let text: String = self.0.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
-        std::fs::write(&users, text).unwrap();
-        users
+    /// Writes a router's `user:password` dictionary of `users` to `path`.
+    pub fn write_dictionary(&self, path: &Path, users: &[&str]) {
+        let text: String = users
+            .iter()
+            .map(|u| format!("{u}:{}\n", self.password(u)))
+            .collect();
+        std::fs::write(path, text).unwrap();
     }
 }
 
@@ -83,33 +90,56 @@ impl Lab {
     /// process on the lab's endpoint ([`start_router`]).
     pub fn start_router(&self, fleet: &str, subs: &[(&str, &str)]) -> ChildProc {
         let config = self.dir.join("router.json5");
-        let mut a: Vec<String> = ["acl", "--fleet", fleet, "--link", self.scheme, "--listen"]
-            .iter()
-            .map(|s| s.to_string())
+        let users = self.dir.join("users.txt");
+        let all: Vec<&str> = self.creds.0.iter().map(|(u, _)| *u).collect();
+        self.creds.write_dictionary(&users, &all);
+        let users = users.display().to_string();
+        let subs: Vec<(&str, &str)> = [("USERS_FILE", users.as_str())]
+            .into_iter()
+            .chain(subs.iter().copied())
             .collect();
-        a.push(self.endpoint.clone());
-        a.extend(["--out".into(), config.display().to_string()]);
-        a.extend(
-            NODES
-                .iter()
-                .flat_map(|n| ["--node".to_owned(), n.to_string()]),
-        );
-        let mut acl = ChildProc::spawn("acl", snakectl(), &a, &self.dir).unwrap();
-        let status = acl.wait_or_kill(Duration::from_secs(20));
-        assert!(status.is_some_and(|s| s.success()), "snakectl acl failed");
-        let users = self.creds.write_dictionary(&self.dir).display().to_string();
-        let mut text = std::fs::read_to_string(&config).unwrap();
-        for (from, to) in [("USERS_FILE", users.as_str())].iter().chain(subs) {
-            assert!(text.contains(from), "the router config lacks {from}");
-            text = text.replace(from, to);
-        }
-        std::fs::write(&config, text).unwrap();
-        start_router(&config, &self.endpoint, self.port, &self.dir)
+        let acl = [
+            "--fleet",
+            fleet,
+            "--link",
+            self.scheme,
+            "--listen",
+            &self.endpoint,
+        ];
+        write_router_config(&self.dir, &config, &acl, &NODES, &subs);
+        start_router("router", &config, &self.endpoint, self.port, &self.dir)
     }
 }
 
+/// Writes `out` with a real `snakectl acl <args> --node <n>... --out <out>`, then replaces
+/// each `(from, to)` of `subs` in it (each must be there).
+pub fn write_router_config(
+    dir: &Path,
+    out: &Path,
+    args: &[&str],
+    nodes: &[&str],
+    subs: &[(&str, &str)],
+) {
+    let mut a: Vec<String> = ["acl"].iter().chain(args).map(|s| s.to_string()).collect();
+    a.extend(["--out".into(), out.display().to_string()]);
+    a.extend(
+        nodes
+            .iter()
+            .flat_map(|n| ["--node".to_owned(), n.to_string()]),
+    );
+    let mut acl = ChildProc::spawn("acl", snakectl(), &a, dir).unwrap();
+    let status = acl.wait_or_kill(Duration::from_secs(20));
+    assert!(status.is_some_and(|s| s.success()), "snakectl acl failed");
+    let mut text = std::fs::read_to_string(out).unwrap();
+    for (from, to) in subs {
+        assert!(text.contains(from), "the router config lacks {from}");
+        text = text.replace(from, to);
+    }
+    std::fs::write(out, text).unwrap();
+}
+
 /// A fresh, empty `<temp>/<name>-<pid>` directory.
-fn fresh_dir(name: &str) -> PathBuf {
+pub fn fresh_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -128,11 +158,11 @@ pub fn instantiate(template: &str, subs: &[(&str, &str)], out: &Path) {
     std::fs::write(out, text).unwrap();
 }
 
-/// A real `snakectl router --zenoh-config <config> --listen <endpoint>`, once its port
-/// accepts connections (bounded wait).
-fn start_router(config: &Path, endpoint: &str, port: u16, dir: &Path) -> ChildProc {
+/// A real `snakectl router --zenoh-config <config> --listen <endpoint>` named `name`, once
+/// its port accepts connections (bounded wait).
+pub fn start_router(name: &str, config: &Path, endpoint: &str, port: u16, dir: &Path) -> ChildProc {
     let router = ChildProc::spawn(
-        "router",
+        name,
         snakectl(),
         &[
             "router".into(),
@@ -250,16 +280,7 @@ pub fn forged_batch(fleet: &str, source: Source, worker: &str) -> Vec<u8> {
 /// The [`TransitionBatch`] of [`forged_batch`], to be altered before it is encoded.
 pub fn forged(fleet: &str, source: Source, worker: &str) -> TransitionBatch<'static> {
     let spec = agents::envs::EnvArgs::default().spec().unwrap();
-    let ts = vec![
-        Transition {
-            state: 0,
-            action: 0,
-            outcome: 0,
-            reward: 0.0,
-            displacement: None,
-        };
-        FORGED_TRANSITIONS
-    ];
+    let ts = vec![Transition::default(); FORGED_TRANSITIONS];
     BatchStamp {
         fleet: fleet.into(),
         env_hash: spec.fingerprint(),

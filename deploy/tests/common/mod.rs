@@ -5,6 +5,7 @@
 
 pub mod acl;
 pub mod robot;
+pub mod tls;
 
 use keyexprs::runtime::{free_port, newest_policy, ChildProc, ZenohArgs};
 use keyexprs::{FleetKeys, Policy, Role};

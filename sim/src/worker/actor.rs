@@ -151,10 +151,12 @@ impl Actor {
     fn switch_policy(&mut self, p: &mut Progress) {
         let held = p.policy.as_ref().map_or(0, |policy| policy.version);
         if let Some(newer) = self.slot.newer_than(held) {
+            // `age_ms`: since the learner issued it (one clock only if both share one).
             println!(
-                "{{\"event\":\"policy\",\"version\":{},\"ms_since_start\":{}}}",
+                "{{\"event\":\"policy\",\"version\":{},\"ms_since_start\":{},\"age_ms\":{}}}",
                 newer.version,
-                self.started.elapsed().as_millis()
+                self.started.elapsed().as_millis(),
+                keyexprs::unix_ms().saturating_sub(newer.issued_at_unix_ms)
             );
             p.policy = Some(newer);
         }
