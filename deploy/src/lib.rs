@@ -1,9 +1,10 @@
 //! # deploy: snakectl, the fault suite and the deployment files
 //!
-//! - [`acl`]: the access-control list of a fleet, node by node (`snakectl acl`).
+//! - [`acl`]: the access-control list of a fleet, node by node, and of a mesh of site
+//!   routers (`snakectl acl`).
 //! - [`cmd`]: the `snakectl` subcommands, one file each (`up`, `watch`, `status`, `top`,
-//!   `acl`, `router`, `record`, `replay`, `render`, `faults`, `relay`, and `learner`, `sim-worker`,
-//!   `robot-bridge` running those crates' nodes).
+//!   `acl`, `router`, `record`, `replay`, `render`, `faults`, `relay`, `link-probe`,
+//!   `bench-fleet`, and `learner`, `sim-worker`, `robot-bridge` running those crates' nodes).
 //! - [`faults`]: the fault suite (its cluster, the tap, the hostile floods, the report).
 //! - [`relay`]: a TCP relay standing in for a link (delay, jitter, stalls, cuts).
 //! - [`lab`]: test hosts on one machine, one network namespace each.
