@@ -55,8 +55,12 @@ impl Roster {
                 vec![k.all_estops()],
             ),
         ];
+        // Each node's own rules, made once: a subject names those of its members.
+        let mut own: Vec<(&str, Vec<Value>)> = Vec::new();
         for n in &self.nodes {
-            rules.extend(self.node_rules(n)?);
+            let names = self.node_rules(n)?;
+            own.push((&n.id, names.iter().map(|r| r["id"].clone()).collect()));
+            rules.extend(names);
         }
         let (mut subjects, mut policies) = (Vec::new(), Vec::new());
         for s in self.subjects(site) {
@@ -68,7 +72,11 @@ impl Roster {
                 names.push(json!("estop_is_for_robots"));
             }
             for n in &s.members {
-                names.extend(self.node_rules(n)?.iter().map(|r| r["id"].clone()));
+                let (_, ids) = own
+                    .iter()
+                    .find(|(id, _)| *id == n.id)
+                    .expect("a roster node");
+                names.extend(ids.iter().cloned());
             }
             let mut subject = json!({ "id": s.id });
             if let Some(user) = s.username {

@@ -87,15 +87,6 @@ impl Phase {
         host.spawn(name, &self.exe, args, &self.dir)
     }
 
-    /// `name`'s JSON stdout lines.
-    fn lines(&self, name: &str) -> Vec<Value> {
-        std::fs::read_to_string(self.dir.join(format!("{name}.out")))
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| serde_json::from_str(l).ok())
-            .collect()
-    }
-
     /// Stops `child` and returns its summary line.
     fn summary(&self, child: &mut ChildProc) -> anyhow::Result<Value> {
         let status = child.stop(CHILD_LIMIT);
@@ -109,6 +100,15 @@ impl Phase {
             .last_json_line(|v| v["event"] == "summary")
             .ok_or_else(|| anyhow::anyhow!("no summary from {}", child.name))
     }
+}
+
+/// The JSON lines `child` printed.
+fn json_lines(child: &ChildProc) -> Vec<Value> {
+    let lines = child.stdout_lines();
+    lines
+        .iter()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
 }
 
 fn strings(args: &[&str]) -> Vec<String> {
@@ -336,8 +336,7 @@ fn fleet(
     let mut learner = phase.run(hub, &format!("{name}-learner"), &learner_args)?;
     let mut watch = strings(&["watch", "policy", "--json"]);
     watch.extend(client(FLEET, &direct));
-    let watcher_name = format!("{name}-watcher");
-    let mut watcher = phase.run(hub, &watcher_name, &watch)?;
+    let mut watcher = phase.run(hub, &format!("{name}-watcher"), &watch)?;
     let mut workers = Vec::new();
     for i in 0..args.workers {
         let id = format!("w{i}");
@@ -376,13 +375,12 @@ fn fleet(
     // it asked).
     let mut ages = Vec::new();
     for w in &workers {
-        let seen = phase.lines(&w.name);
+        let seen = json_lines(w);
         let policies = seen.iter().filter(|v| v["event"] == "policy").skip(1);
         ages.extend(policies.filter_map(|v| v["age_ms"].as_f64()));
     }
     // Sim transitions between the first and last policy issued in the window.
-    let window: Vec<(f64, f64)> = phase
-        .lines(&watcher_name)
+    let window: Vec<(f64, f64)> = json_lines(&watcher)
         .iter()
         .filter_map(|p| {
             Some((
