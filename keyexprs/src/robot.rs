@@ -186,6 +186,10 @@ pub struct BridgeStats {
     pub journal: JournalStats,
     /// Malformed or out-of-range e-stop, pose, ack and policy payloads ignored.
     pub bad_inputs: u64,
+    /// The latest pose the bridge acts on (from its hardware or the `pose` key; `None`:
+    /// none yet), for a map of the robot; its age is `pose_age_s`.
+    #[serde(default)]
+    pub pose: Option<PoseMsg>,
 }
 
 #[cfg(test)]

@@ -111,6 +111,10 @@ pub struct LearnerStats {
     /// Health: how long the last policy's update and plan took, in seconds.
     #[serde(default)]
     pub last_plan_s: Option<f64>,
+    /// How often the learner publishes these stats, in seconds (`None`: a learner before
+    /// this field): a watcher calls them stale after a few periods without one.
+    #[serde(default)]
+    pub stats_interval_s: Option<f64>,
 }
 
 /// A sim worker's (or the robot bridge's) stats.

@@ -31,7 +31,7 @@ pub const PLOT_EVERY: Duration = Duration::from_secs(5);
 pub const CSV_HEADER: &str = "t_s,policy_version,sim_samples,real_samples,known_fraction,n_types,sim_return,real_return,sim_episodes,real_episodes";
 
 /// One row of the curve.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct CurvePoint {
     /// Seconds since the learner started.
     pub t_s: f64,
@@ -55,8 +55,28 @@ pub struct CurvePoint {
     pub real_episodes: u64,
 }
 
+impl CurvePoint {
+    /// The row for the learner's `stats` and the actors' latest `returns`.
+    pub fn of(stats: &LearnerStats, returns: &Returns) -> CurvePoint {
+        let (sim_return, sim_episodes) = weighted_return(returns, Role::Sim);
+        let (real_return, real_episodes) = weighted_return(returns, Role::Robot);
+        CurvePoint {
+            t_s: stats.uptime_s,
+            policy_version: stats.policy_version,
+            sim_samples: stats.sim_transitions,
+            real_samples: stats.real_transitions,
+            known_fraction: stats.known_fraction,
+            n_types: stats.n_types,
+            sim_return,
+            real_return,
+            sim_episodes,
+            real_episodes,
+        }
+    }
+}
+
 /// `(mean return, episodes)` of every actor, by `(role, id)`.
-type Returns = HashMap<(Role, String), (f64, u64)>;
+pub type Returns = HashMap<(Role, String), (f64, u64)>;
 
 /// The curve writer of one learner.
 pub struct Curve {
@@ -113,20 +133,7 @@ impl Curve {
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .clone();
-        let (sim_return, sim_episodes) = weighted_return(&returns, Role::Sim);
-        let (real_return, real_episodes) = weighted_return(&returns, Role::Robot);
-        let p = CurvePoint {
-            t_s: stats.uptime_s,
-            policy_version: stats.policy_version,
-            sim_samples: stats.sim_transitions,
-            real_samples: stats.real_transitions,
-            known_fraction: stats.known_fraction,
-            n_types: stats.n_types,
-            sim_return,
-            real_return,
-            sim_episodes,
-            real_episodes,
-        };
+        let p = CurvePoint::of(stats, &returns);
         {
             let mut csv = self.csv.lock().unwrap_or_else(|e| e.into_inner());
             writeln!(csv, "{}", csv_row(&p))?;

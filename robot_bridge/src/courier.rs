@@ -10,7 +10,7 @@ use crate::control::{ControlStatus, Finished};
 use crate::inputs::Inputs;
 use crate::journal::Journal;
 use keyexprs::runtime::{BatchSender, LearnerPresence, SenderConfig};
-use keyexprs::{BatchStamp, BridgeStats, FleetKeys, JournalStats, WorkerStats};
+use keyexprs::{BatchStamp, BridgeStats, FleetKeys, JournalStats, PoseMsg, WorkerStats};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
@@ -235,6 +235,12 @@ impl Context {
                 epoch_changes: c.epoch_changes,
             },
             bad_inputs: self.inputs.bad_inputs.load(Ordering::Acquire) + sent.bad_acks,
+            pose: self.inputs.latest_pose().map(|(p, _)| PoseMsg {
+                schema_version: keyexprs::SCHEMA_VERSION,
+                x: p.x,
+                y: p.y,
+                theta: p.theta,
+            }),
         }
     }
 

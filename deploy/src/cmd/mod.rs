@@ -4,6 +4,7 @@
 
 mod acl;
 mod bench_fleet;
+mod dashboard;
 mod estop;
 mod faults;
 mod learner;
@@ -16,16 +17,18 @@ mod router;
 mod sim_worker;
 mod status;
 mod summary;
-mod top;
+pub(crate) mod top;
 mod up;
 mod watch;
 
 pub use acl::AclArgs;
 pub use bench_fleet::BenchFleetArgs;
+pub use dashboard::DashboardArgs;
 pub use estop::{EStopArgs, EStopCommand, EStopSummary};
 pub use link_probe::LinkProbeArgs;
 pub use record::{RecordArgs, RecordSummary};
 pub use relay::RelayArgs;
+pub(crate) use render::SnakeTruth;
 pub use render::{learned_cells, RenderArgs, Rendered};
 pub use replay::{ReplayArgs, ReplaySummary};
 pub use router::{open_router, RouterArgs};
@@ -88,9 +91,9 @@ pub enum Command {
     Top(TopArgs),
     /// Run the fault suite: SIGKILLs, a cut link and hostile floods against a local cluster.
     Faults(crate::faults::FaultArgs),
-    /// Record every transition batch and policy of a fleet to a .snakelog file.
+    /// Record every transition batch, policy and stats message of a fleet to an MCAP file.
     Record(RecordArgs),
-    /// Feed a .snakelog recording into a learner (directly, or by publishing it).
+    /// Feed an MCAP recording into a learner (directly, or by publishing it).
     Replay(ReplayArgs),
     /// Draw a live learner's learned type map beside the true terrain map (SVG + CSV).
     Render(RenderArgs),
@@ -107,6 +110,9 @@ pub enum Command {
     /// against raw Zenoh's delay, ingest against raw Zenoh's throughput (needs root: it
     /// makes network namespaces).
     BenchFleet(BenchFleetArgs),
+    /// Serve a live view of the fleet in the browser: nodes, policy, learning curve, the
+    /// type map and the robot's pose (server-sent events; loopback by default).
+    Dashboard(DashboardArgs),
 }
 
 impl Command {
@@ -130,6 +136,7 @@ impl Command {
             Command::Relay(args) => relay::run(&args).await,
             Command::LinkProbe { end } => link_probe::run(&end).await,
             Command::BenchFleet(args) => bench_fleet::run(&args).await,
+            Command::Dashboard(args) => dashboard::run(&args).await,
         }
     }
 }

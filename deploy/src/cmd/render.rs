@@ -12,6 +12,9 @@
 //! The env-spec hash covers the grid and the task, not the terrain layout (every layout of a
 //! grid shares one spec), so `--sim-config` must be the learner's for the true map to be the
 //! one the fleet runs on.
+//!
+//! With `--recording FILE` it draws the newest policy of an MCAP recording of `snakectl record`
+//! instead, with the sim config stored in the recording (no Zenoh, no `--sim-config`).
 
 use agents::envs::snake::SnakeGrid;
 use anyhow::bail;
@@ -21,11 +24,15 @@ use keyexprs::runtime::ZenohArgs;
 use keyexprs::{decode, FleetKeys, Policy};
 use serde::Serialize;
 use sim::config::SimConfig;
-use sim::render::{agreement, cell_majority, cells_csv, scene_svg, write_atomically, Scene};
+use sim::render::{
+    agreement, cell_majority, cells_csv, scene_svg, write_atomically, Agreement, Scene,
+};
 use sim::terrain::Terrain;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::sync::mpsc;
+
+mod from_recording;
 
 /// Options of `snakectl render`.
 #[derive(Debug, Clone, Args)]
@@ -48,6 +55,10 @@ pub struct RenderArgs {
     /// Print one JSON object per drawing instead of a line of text.
     #[arg(long)]
     pub json: bool,
+    /// Draw the newest policy of this recording (`snakectl record`) instead of a live
+    /// learner's, with the sim config stored in it.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["watch", "sim_config"])]
+    pub recording: Option<PathBuf>,
 }
 
 /// What one drawing shows.
@@ -96,17 +107,32 @@ impl Rendered {
     }
 }
 
-/// The snake MDP the fleet runs, as far as drawing needs it.
-struct SnakeTruth {
+/// The snake MDP the fleet runs, as far as drawing needs it (also `snakectl dashboard`'s map).
+pub(crate) struct SnakeTruth {
     cfg: SimConfig,
     terrain: Terrain,
     grid: SnakeGrid,
     env_hash: u64,
 }
 
+/// A policy's type map drawn beside the true terrain.
+pub(crate) struct Picture {
+    /// The SVG document.
+    pub svg: String,
+    /// The learned type of every cell (`None`: unknown).
+    pub cells: Vec<Option<u32>>,
+    /// How well it matches the terrain (`None` while no cell is known).
+    pub score: Option<Agreement>,
+}
+
 impl SnakeTruth {
-    fn load(path: Option<&Path>) -> anyhow::Result<Self> {
-        let cfg = SimConfig::load_or_default(path)?;
+    /// The MDP of the sim config at `path` (the built-in config without one).
+    pub(crate) fn load(path: Option<&Path>) -> anyhow::Result<Self> {
+        Self::from_config(SimConfig::load_or_default(path)?)
+    }
+
+    /// The MDP of `cfg`.
+    pub(crate) fn from_config(cfg: SimConfig) -> anyhow::Result<Self> {
         let terrain = Terrain::from_config(&cfg.terrain)?;
         let spec = cfg.task().spec();
         Ok(SnakeTruth {
@@ -121,7 +147,7 @@ impl SnakeTruth {
     }
 
     /// Refuses a policy of another fleet, environment or size.
-    fn check(&self, p: &Policy, fleet: &str) -> anyhow::Result<()> {
+    pub(crate) fn check(&self, p: &Policy, fleet: &str) -> anyhow::Result<()> {
         if p.fleet != fleet {
             bail!(
                 "policy v{} is of fleet {:?}, not {fleet:?}",
@@ -154,23 +180,9 @@ impl SnakeTruth {
 
     /// Draws `p` to `out` (and its CSV) and reports what it drew.
     fn draw(&self, p: &Policy, out: &Path) -> anyhow::Result<Rendered> {
-        let cells = learned_cells(&self.grid, p);
-        let score = agreement(&self.terrain, &cells);
-        let scene = Scene {
-            terrain: &self.terrain,
-            mdp: &self.cfg.mdp,
-            caption: "true terrain: carpet, sand, smooth, slope".into(),
-            bodies: &[],
-            learned: Some((
-                &cells,
-                format!(
-                    "learned types: policy v{} ({}, {} types)",
-                    p.version, p.agent, p.n_types
-                ),
-            )),
-        };
+        let Picture { svg, cells, score } = self.picture(p, &[])?;
         let csv = out.with_extension("csv");
-        write_atomically(out, scene_svg(&scene)?.as_bytes())?;
+        write_atomically(out, svg.as_bytes())?;
         write_atomically(&csv, cells_csv(self.grid.nx, &cells).as_bytes())?;
         Ok(Rendered {
             svg: out.to_owned(),
@@ -186,10 +198,37 @@ impl SnakeTruth {
     }
 }
 
+impl SnakeTruth {
+    /// `p`'s learned map beside the true terrain, with `bodies` (centre lines, oldest
+    /// first) on the terrain, and its score.
+    pub(crate) fn picture(&self, p: &Policy, bodies: &[Vec<[f64; 2]>]) -> anyhow::Result<Picture> {
+        let cells = learned_cells(&self.grid, p);
+        let score = agreement(&self.terrain, &cells);
+        let scene = Scene {
+            terrain: &self.terrain,
+            mdp: &self.cfg.mdp,
+            caption: "true terrain: carpet, sand, smooth, slope".into(),
+            bodies,
+            learned: Some((
+                &cells,
+                format!(
+                    "learned types: policy v{} ({}, {} types)",
+                    p.version, p.agent, p.n_types
+                ),
+            )),
+        };
+        let svg = scene_svg(&scene)?;
+        Ok(Picture { svg, cells, score })
+    }
+}
+
 /// Draws the latest policy once (or, with `--watch`, every newer one); returns the last
 /// drawing. Errors when no learner answers within the timeout or the policy is not this
 /// snake MDP's.
 pub(super) async fn run(args: &RenderArgs) -> anyhow::Result<Rendered> {
+    if let Some(path) = &args.recording {
+        return from_recording::run(args, path);
+    }
     let truth = SnakeTruth::load(args.sim_config.as_deref())?;
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;

@@ -1,5 +1,9 @@
-//! `snakectl replay`: feeds a recording into a learner, for offline pretraining from recorded
-//! sim or robot data.
+//! `snakectl replay`: feeds an MCAP recording of `snakectl record` into a learner, for
+//! offline pretraining from recorded sim or robot data.
+//!
+//! The environment comes from the recording's metadata (its env hash is checked against what
+//! this build computes), so no environment options are needed. A recording whose recorder was
+//! killed is read up to its last complete chunk (`torn` in the summary).
 //!
 //! - **Directly** (the default): the recorded batches go through the learner's own
 //!   [`Ingestor`] (decode, validate, de-duplicate, fold) in recorded order, and with
@@ -10,8 +14,7 @@
 //!   running learner of the recorded fleet; replay waits (bounded) for the learner's
 //!   acknowledgements of every recorded run.
 
-use crate::snakelog::{EntryKind, LogReader};
-use agents::envs::EnvArgs;
+use crate::recording::{ChannelKind, RecordingReader};
 use anyhow::Context;
 use keyexprs::runtime::ZenohArgs;
 use keyexprs::{decode, Ack, FleetKeys, Policy, RejectCounts, Role, TransitionBatch, WireMessage};
@@ -26,11 +29,8 @@ use zenoh::qos::CongestionControl;
 /// Options of `snakectl replay`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReplayArgs {
-    /// The recording (`.snakelog`).
+    /// The recording (`.mcap`, written by `snakectl record`).
     pub log: PathBuf,
-    /// The environment the recording was made in (its spec hash is checked per batch).
-    #[command(flatten)]
-    pub env: EnvArgs,
     /// Write the replayed counts as a learner checkpoint (resume a learner from it).
     #[arg(long, value_name = "FILE", conflicts_with = "publish")]
     pub checkpoint: Option<PathBuf>,
@@ -56,14 +56,21 @@ pub struct ReplaySummary {
     pub event: &'static str,
     /// The recorded fleet.
     pub fleet: String,
-    /// Transition batches in the log.
+    /// Transition batches in the recording.
     pub recorded_batches: u64,
-    /// Policies in the log.
+    /// Policies in the recording.
     pub recorded_policies: u64,
     /// The last recorded policy version.
     pub last_policy_version: u64,
-    /// Bytes of a torn last frame (the recorder crashed), skipped.
-    pub torn_bytes: u64,
+    /// Messages read, every channel.
+    pub messages: u64,
+    /// Messages read per channel topic.
+    pub per_channel: BTreeMap<String, u64>,
+    /// Complete chunks read.
+    pub chunks: u64,
+    /// The recording ended without its footer (its recorder was killed): read up to its last
+    /// complete chunk.
+    pub torn: bool,
     /// Direct mode: sim transitions folded.
     pub sim_transitions: u64,
     /// Direct mode: real transitions folded.
@@ -95,30 +102,30 @@ pub(super) async fn run(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
 
 /// Folds the log into a fresh [`Ingestor`]; writes a checkpoint if asked.
 fn direct(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
-    let mut log = LogReader::open(&args.log)?;
-    let spec = args.env.spec()?;
+    let mut rec = RecordingReader::open(&args.log)?;
+    let spec = rec.meta.spec(&args.log)?;
     let env_hash = spec.fingerprint();
     let mut ing = Ingestor::new(IngestConfig {
-        fleet: log.header.fleet.clone(),
+        fleet: rec.meta.fleet.clone(),
         env_hash,
         spec: *spec.ram.spec(),
     });
     let mut s = ReplaySummary {
         event: "summary",
-        fleet: log.header.fleet.clone(),
+        fleet: rec.meta.fleet.clone(),
         ..ReplaySummary::default()
     };
-    while let Some(e) = log.next_entry()? {
-        match e.kind {
-            EntryKind::Transitions => {
+    while let Some(m) = rec.next_message()? {
+        match m.kind {
+            ChannelKind::Transitions => {
                 s.recorded_batches += 1;
-                if let Err(r) = ing.ingest(&e.key, &e.payload) {
-                    tracing::warn!("recorded batch on {:?} rejected: {r}", e.key);
+                if let Err(r) = ing.ingest(&m.topic, &m.data) {
+                    tracing::warn!("recorded batch on {:?} rejected: {r}", m.topic);
                 }
             }
-            EntryKind::Policy => {
+            ChannelKind::Policy => {
                 s.recorded_policies += 1;
-                match decode::<Policy>(&e.payload) {
+                match decode::<Policy>(&m.data) {
                     Ok(p) => {
                         s.last_policy_version = s.last_policy_version.max(p.version);
                         ing.set_published_version(s.last_policy_version);
@@ -126,16 +133,10 @@ fn direct(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
                     Err(err) => tracing::warn!("recorded policy undecodable: {err}"),
                 }
             }
+            ChannelKind::PolicyJson | ChannelKind::Stats => {}
         }
     }
-    s.torn_bytes = log.torn_bytes;
-    if s.torn_bytes > 0 {
-        tracing::warn!(
-            "{}: {} bytes of a torn last frame skipped (the recorder stopped mid-write)",
-            args.log.display(),
-            s.torn_bytes
-        );
-    }
+    read_to_end(&mut s, rec, &args.log);
     let st = ing.state();
     s.sim_transitions = st.sim_transitions;
     s.real_transitions = st.real_transitions;
@@ -189,10 +190,28 @@ struct RunGoal {
     seqs: HashMap<u64, u64>,
 }
 
+/// Files what the reader saw in the summary; warns about a torn tail.
+fn read_to_end(s: &mut ReplaySummary, rec: RecordingReader, path: &Path) {
+    s.messages = rec.messages;
+    s.chunks = rec.chunks;
+    s.torn = rec.torn;
+    if rec.torn {
+        tracing::warn!(
+            "{}: no footer (the recorder was killed): read {} messages in {} complete chunks, \
+             anything after them skipped",
+            path.display(),
+            rec.messages,
+            rec.chunks
+        );
+    }
+    s.per_channel = rec.per_channel;
+}
+
 /// Publishes every recorded batch on its key, then waits for the acknowledgements.
 async fn publish(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
-    let mut log = LogReader::open(&args.log)?;
-    let keys = FleetKeys::new(&log.header.fleet)?;
+    let mut rec = RecordingReader::open(&args.log)?;
+    rec.meta.spec(&args.log)?;
+    let keys = FleetKeys::new(&rec.meta.fleet)?;
     let wait = Duration::from_millis(args.wait_ms);
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
     let acks = session
@@ -202,16 +221,17 @@ async fn publish(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     wait_for_learner(&session, &keys, wait).await?;
     let mut s = ReplaySummary {
         event: "summary",
-        fleet: log.header.fleet.clone(),
+        fleet: rec.meta.fleet.clone(),
         ..ReplaySummary::default()
     };
     let mut goals: HashMap<(String, u64), RunGoal> = HashMap::new();
-    while let Some(e) = log.next_entry()? {
-        match e.kind {
-            EntryKind::Policy => s.recorded_policies += 1,
-            EntryKind::Transitions => {
+    while let Some(m) = rec.next_message()? {
+        match m.kind {
+            ChannelKind::Policy => s.recorded_policies += 1,
+            ChannelKind::PolicyJson | ChannelKind::Stats => {}
+            ChannelKind::Transitions => {
                 s.recorded_batches += 1;
-                if let Ok(b) = decode::<TransitionBatch>(&e.payload) {
+                if let Ok(b) = decode::<TransitionBatch>(&m.data) {
                     let g = goals
                         .entry((b.worker_id.to_string(), b.run_id))
                         .or_default();
@@ -219,7 +239,7 @@ async fn publish(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
                     g.seqs.insert(b.seq, b.transitions.len() as u64);
                 }
                 session
-                    .put(&e.key, e.payload)
+                    .put(&m.topic, m.data)
                     .encoding(TransitionBatch::ENCODING)
                     .congestion_control(CongestionControl::Block)
                     .await
@@ -228,7 +248,7 @@ async fn publish(args: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             }
         }
     }
-    s.torn_bytes = log.torn_bytes;
+    read_to_end(&mut s, rec, &args.log);
     let mut acked: HashMap<(String, u64), u64> = HashMap::new();
     let deadline = Instant::now() + wait;
     let done = |acked: &HashMap<(String, u64), u64>| {

@@ -76,15 +76,16 @@ struct Seen {
 /// A node, sorted by role then id: `(role key segment, id)`.
 type NodeKey = (&'static str, String);
 
-/// What the subscribers collect.
+/// What the subscribers collect (also what `snakectl dashboard` lists its nodes from).
 #[derive(Debug, Default)]
-struct Board {
+pub(crate) struct Board {
     stats: BTreeMap<NodeKey, Seen>,
     alive: BTreeSet<NodeKey>,
 }
 
 impl Board {
-    fn on_stats(&mut self, role: Role, id: &str, stats: Option<NodeStats>) {
+    /// Takes a node's stats (`None`: undecodable).
+    pub(crate) fn on_stats(&mut self, role: Role, id: &str, stats: Option<NodeStats>) {
         let now = Instant::now();
         let transitions = stats.as_ref().and_then(NodeStats::actor_transitions);
         let seen = self
@@ -105,8 +106,17 @@ impl Board {
         }
     }
 
+    /// Takes a liveliness sample: a token of `role`/`id` appeared (`Put`) or went away.
+    pub(crate) fn on_alive(&mut self, role: Role, id: &str, kind: SampleKind) {
+        let key = (role.as_str(), id.to_owned());
+        match kind {
+            SampleKind::Put => self.alive.insert(key),
+            SampleKind::Delete => self.alive.remove(&key),
+        };
+    }
+
     /// The rows of every node alive or with stats, sorted by role and id.
-    fn rows(&self) -> Vec<NodeRow> {
+    pub(crate) fn rows(&self) -> Vec<NodeRow> {
         let learner: Option<&LearnerStats> = self
             .stats
             .iter()
@@ -243,11 +253,7 @@ pub(super) async fn run(args: &TopArgs) -> anyhow::Result<()> {
             .callback(move |s| {
                 if let Some((role, id)) = FleetKeys::role_and_id(s.key_expr().as_str()) {
                     let mut b = board.lock().unwrap_or_else(|e| e.into_inner());
-                    let key = (role.as_str(), id.to_owned());
-                    match s.kind() {
-                        SampleKind::Put => b.alive.insert(key),
-                        SampleKind::Delete => b.alive.remove(&key),
-                    };
+                    b.on_alive(role, id, s.kind());
                 }
             })
             .await

@@ -94,8 +94,8 @@
 //!   (one transition) about every 2 s: a recovery that waits for a new robot transition
 //!   takes up to that long; the bound (`--recover-within`, 20 s) is ten primitives.
 //!
-//! Each figure can fail: `tests/faults_can_fail.rs` breaks one guarantee at a time with a
-//! test-only fault switch (`dedup_off`, `ack_before_durable`, `journal_delete_on_open`,
+//! Each figure can fail: `tests/integration/faults_can_fail.rs` breaks one guarantee at a
+//! time with a test-only fault switch (`dedup_off`, `ack_before_durable`, `journal_delete_on_open`,
 //! `estop_latch_ignored`; [`keyexprs::runtime::fault_armed`]) and requires its figure above
 //! zero and a FAIL.
 

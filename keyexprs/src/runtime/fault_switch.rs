@@ -13,8 +13,8 @@
 //! driven) and `courier_panic` (the courier thread panics on its next transition).
 //!
 //! And one per guarantee the fault suite checks, each of which must make it report FAIL
-//! (`deploy/tests/faults_can_fail.rs`): `dedup_off` (the learner folds a duplicate batch
-//! into its model again), `ack_before_durable` (the learner acknowledges before it makes
+//! (`deploy/tests/integration/faults_can_fail.rs`): `dedup_off` (the learner folds a
+//! duplicate batch into its model again), `ack_before_durable` (the learner acknowledges before it makes
 //! what it folded durable, which it does only every tenth round), `journal_delete_on_open`
 //! (the bridge deletes its journal's segments when it opens them) and `estop_latch_ignored`
 //! (the bridge reads its e-stop latch as never set).

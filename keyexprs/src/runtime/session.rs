@@ -22,9 +22,9 @@ pub const MAX_MESSAGE_BYTES: usize = 4 << 20;
 /// How long a node's blocking put (transitions, acks, policies) may wait for room on a
 /// link before Zenoh closes the link's session, µs: 15 s where Zenoh's default is 5 s. Set
 /// in every session [`ZenohArgs`] opens that is not a router, and in every shipped node
-/// config. Measured on a site cut off for 10 s (`deploy/tests/across_hosts.rs`): with 5 s,
-/// the worker closed its session while TCP still held the old link, reconnected, and the
-/// old link's failure a moment later closed the new session too; the router then refused
+/// config. Measured on a site cut off for 10 s
+/// (`deploy/tests/integration/across_hosts.rs`): with 5 s, the worker closed its session
+/// while TCP still held the old link, reconnected, and the old link's failure a moment later closed the new session too; the router then refused
 /// its reconnections for longer than a 30 s drain, in 5 of 12 runs. With 15 s the
 /// old link has failed before the node closes, and the site rejoined 22-23 s after the cut
 /// in every run. Routers keep Zenoh's 5 s: a router blocked on one slow node holds back

@@ -291,6 +291,7 @@ impl IngestLoop {
             planner_alive: self.shared.planner_alive.load(Ordering::Acquire),
             last_plan_age_s: last_plan.map(|(at, _)| at.elapsed().as_secs_f64()),
             last_plan_s: last_plan.map(|(_, took)| took.as_secs_f64()),
+            stats_interval_s: Some(self.args.stats_interval_ms as f64 / 1000.0),
         }
     }
 

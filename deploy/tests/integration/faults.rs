@@ -4,7 +4,7 @@
 //! while the e-stop was latched, and every fault recovered. (`deploy/faults/run.sh SECONDS`
 //! runs it longer; `tests/faults_can_fail.rs` shows that each figure can fail.)
 
-mod common;
+use crate::common;
 
 use deploy::faults::Fault;
 use std::time::Duration;

@@ -6,7 +6,7 @@
 //! only to a certificate of the lab CA whose common name and username both are its node id; a
 //! certificate of another CA, no certificate, or plain tcp gets no session at all.
 
-mod common;
+use crate::common;
 
 use common::acl::{
     count_received, forged_policy, put_controls, put_forged_batch, start_learner_and_worker,

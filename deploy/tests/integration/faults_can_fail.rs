@@ -4,7 +4,7 @@
 //! report that figure above zero and FAIL. Without the switch the same kinds pass
 //! (`tests/faults.rs` runs every kind).
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 /// One broken guarantee: the switch, the fault kinds that expose it, and the figure that

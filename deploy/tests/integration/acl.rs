@@ -4,7 +4,7 @@
 //! payloads from a node that may put them do. What a node may put on its own key but that
 //! claims another sender is refused by the learner (`key_mismatch`).
 
-mod common;
+use crate::common;
 
 use common::acl::{
     count_received, forged, forged_policy, instantiate, put_controls, put_forged_batch,

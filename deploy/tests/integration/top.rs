@@ -2,7 +2,7 @@
 //! its numbers, the learner's rejects equal to the malformed payloads sent, and a learning
 //! curve with rows and a plot.
 
-mod common;
+use crate::common;
 
 use common::Cluster;
 use keyexprs::{BridgeStats, JitterStats, JournalStats, SafetyState};
@@ -54,6 +54,7 @@ async fn top_shows_every_node_and_the_learner_writes_its_curve() {
         },
         journal: JournalStats::default(),
         bad_inputs: 7,
+        pose: None,
     };
     let publishing = {
         let session = c.session.clone();

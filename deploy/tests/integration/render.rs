@@ -2,7 +2,7 @@
 //! `--env snake` on 127.0.0.1): the SVG and the 64-cell CSV of the policy the learner serves,
 //! and clear failures for a wrong sim config and for a fleet with no learner.
 
-mod common;
+use crate::common;
 
 use agents::envs::snake::SnakeGrid;
 use common::Cluster;

@@ -2,10 +2,10 @@
 //! processes on 127.0.0.1, a router session in the test, bounded waits, children killed on
 //! drop (also when an assertion fails).
 
+use crate::common;
 use agents::envs::Environment;
 use agents::envs::{GridConfig, GridWorld};
 use agents::planning::{Backup, Optimism, ValueIteration};
-mod common;
 
 use common::Cluster;
 use keyexprs::runtime::{free_port, ChildProc, ZenohArgs};

@@ -2,7 +2,7 @@
 //! started before their router, wait for it without exiting or spinning, say that they
 //! wait, and learn together once it is up. Real processes on 127.0.0.1.
 
-mod common;
+use crate::common;
 
 use common::robot::{bridge, robot_config_file, robot_stats, wait_stats};
 use common::Cluster;

@@ -2,7 +2,7 @@
 //! endpoint without an access-control list, binds nothing, and says why; on loopback it
 //! serves as before.
 
-mod common;
+use crate::common;
 
 use keyexprs::runtime::{free_port, ChildProc};
 use std::net::TcpStream;

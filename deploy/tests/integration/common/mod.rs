@@ -1,8 +1,6 @@
 //! Shared harness of the operations tests: a router session on a free loopback port, real
 //! `snakectl` child processes (killed on drop), bounded waits.
 
-#![allow(dead_code)] // each test binary uses part of the harness
-
 pub mod acl;
 pub mod robot;
 pub mod tls;

@@ -3,7 +3,7 @@
 //! bridge and a new bridge on the same state directory. The new bridge stays vented, and
 //! moves again only after `snakectl estop release`.
 
-mod common;
+use crate::common;
 
 use common::robot::{bridge, next_stats, robot_config, wait_stats};
 use common::{snake_policy, Cluster};

@@ -13,7 +13,7 @@
 //!
 //! On loopback (127.0.0.1), with explicit endpoints and no scouting.
 
-mod common;
+use crate::common;
 
 use common::acl::{
     fresh_dir, put_forged_batch, spawn_node, start_router, worker_versions, write_router_config,

@@ -20,7 +20,7 @@
 //! Needs root (namespaces): without them the test fails and says why; it never falls back to
 //! loopback.
 
-mod common;
+use crate::common;
 
 use common::acl::{write_router_config, Credentials};
 use common::tls::{client_config, Authority};

@@ -6,7 +6,7 @@
 //! - A learner that stops issuing (SIGSTOP: its sessions and liveliness stay up) stops the
 //!   robot within the limit; it moves again when the learner resumes.
 
-mod common;
+use crate::common;
 
 use common::robot::{bridge, next_stats, robot_config, wait_stats, Samples};
 use common::Cluster;

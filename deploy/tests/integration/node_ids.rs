@@ -3,7 +3,7 @@
 //! claim's grace has passed; an id whose holder was killed is free again at once. Real
 //! processes on 127.0.0.1.
 
-mod common;
+use crate::common;
 
 use common::Cluster;
 use keyexprs::runtime::ID_CLAIM_GRACE;
