@@ -26,10 +26,17 @@ async fn robot_acting(c: &Cluster) -> (ChildProc, ChildProc, Samples) {
         .await;
     let mut worker = c.worker("w0", 0, "10", &["--env", "snake"]);
     let robot = bridge(c, &config);
-    wait_stats(&stats, Duration::from_secs(60), |s| {
+    let acting = wait_stats(&stats, Duration::from_secs(60), |s| {
         s.safety == SafetyState::Acting && s.max_duty_commanded > 0.0
     })
     .await;
+    // Its stats carry the pose it acts on, fresh (`snakectl dashboard` draws it on the map).
+    let pose = acting.pose.expect("no pose in an acting robot's stats");
+    assert!(
+        pose.is_finite() && acting.pose_age_s < 1.0,
+        "{pose:?}, {} s old",
+        acting.pose_age_s
+    );
     assert!(worker.stop(Duration::from_secs(15)).is_some());
     (learner, robot, stats)
 }
