@@ -73,7 +73,7 @@ pub const STARTUP_STEPS: [&str; 8] = [
 
 /// Fails when the fault switch `startup_fails_at_<step>` is armed (tests only).
 fn startup_step(step: &str) -> anyhow::Result<()> {
-    if keyexprs::runtime::fault_armed(&format!("startup_fails_at_{step}")) {
+    if keyexprs::fault_armed!(&format!("startup_fails_at_{step}")) {
         anyhow::bail!("start-up step {step:?} failed (fault switch)");
     }
     Ok(())

@@ -334,7 +334,7 @@ impl Controller {
             return;
         }
         self.vented = false;
-        if keyexprs::runtime::fault_armed("control_panic") {
+        if keyexprs::fault_armed!("control_panic") {
             panic!("the control thread panics while the valves are driven (fault switch)");
         }
         let run = Running {

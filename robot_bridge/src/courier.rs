@@ -153,7 +153,7 @@ impl Running {
     }
 
     fn take(&mut self, f: Finished) -> anyhow::Result<()> {
-        if keyexprs::runtime::fault_armed("courier_panic") {
+        if keyexprs::fault_armed!("courier_panic") {
             panic!("the courier thread panics (fault switch)");
         }
         self.sender.push(&f.transition, f.policy_version)?;

@@ -57,7 +57,7 @@ impl EStopLatch {
 
     /// Whether it is set, and what set it (`None` inside: set, but unreadable).
     pub fn read(&self) -> Option<Option<LatchRecord>> {
-        if keyexprs::runtime::fault_armed("estop_latch_ignored") {
+        if keyexprs::fault_armed!("estop_latch_ignored") {
             return None;
         }
         match fs::read(&self.path) {

@@ -96,7 +96,7 @@
 //!
 //! Each figure can fail: `tests/integration/faults_can_fail.rs` breaks one guarantee at a
 //! time with a test-only fault switch (`dedup_off`, `ack_before_durable`, `journal_delete_on_open`,
-//! `estop_latch_ignored`; [`keyexprs::runtime::fault_armed`]) and requires its figure above
+//! `estop_latch_ignored`; [`keyexprs::fault_armed!`]) and requires its figure above
 //! zero and a FAIL.
 
 mod cluster;

@@ -1,5 +1,5 @@
 //! Each figure of the fault suite can fail: with a test-only fault switch that breaks one
-//! guarantee (`keyexprs::runtime::fault_armed`, in the learner and the bridge that this
+//! guarantee (`keyexprs::fault_armed!`, in the learner and the bridge that this
 //! test's `snakectl` is built with), a bounded run of the fault kind that exercises it must
 //! report that figure above zero and FAIL. Without the switch the same kinds pass
 //! (`tests/faults.rs` runs every kind).

@@ -1,10 +1,12 @@
 //! Test-only fault switches: ways to break a process on purpose, so that a test can show
 //! that what guards against the fault notices it. A switch is armed by naming it in the
 //! `SNAKE_FAULT_SWITCHES` environment variable (comma-separated). They exist only with the
-//! `fault-switches` feature, which the tests turn on (the learner's and the bridge's
-//! dev-dependencies on themselves) and a plain `cargo build` does not: without it
-//! [`fault_armed`] is always false, and `.ci/run` checks that the released `snakectl` does
-//! not hold the variable's name.
+//! `fault-switches` feature of the crate that calls [`crate::fault_armed!`] (the learner's
+//! and the bridge's), which the tests turn on (their dev-dependencies on themselves) and a
+//! plain `cargo build` does not: without it the macro is always false, and `.ci/run` checks
+//! that the released `snakectl` does not hold the variable's name. A macro, not a function,
+//! so that the feature is the caller's: turning it on rebuilds the learner and the bridge,
+//! not this crate and the sim crate that depends on it.
 //!
 //! The switches: `planner_panic` (the learner's policy-maker thread panics on its first
 //! request), `startup_fails_at_<step>` (the robot bridge's start-up fails at that step,
@@ -19,15 +21,20 @@
 //! (the bridge deletes its journal's segments when it opens them) and `estop_latch_ignored`
 //! (the bridge reads its e-stop latch as never set).
 
-/// Whether fault switch `name` is armed in this process.
-#[cfg(feature = "fault-switches")]
-pub fn fault_armed(name: &str) -> bool {
-    std::env::var("SNAKE_FAULT_SWITCHES").is_ok_and(|v| v.split(',').any(|s| s == name))
-}
-
-/// Whether fault switch `name` is armed in this process: never, in a build without the
-/// `fault-switches` feature.
-#[cfg(not(feature = "fault-switches"))]
-pub fn fault_armed(_name: &str) -> bool {
-    false
+/// Whether fault switch `name` (a `&str`) is armed in this process: never, unless the crate
+/// calling it is built with its `fault-switches` feature.
+#[macro_export]
+macro_rules! fault_armed {
+    ($name:expr) => {{
+        let name: &str = $name;
+        #[cfg(feature = "fault-switches")]
+        let armed =
+            ::std::env::var("SNAKE_FAULT_SWITCHES").is_ok_and(|v| v.split(',').any(|s| s == name));
+        #[cfg(not(feature = "fault-switches"))]
+        let armed = {
+            let _ = name;
+            false
+        };
+        armed
+    }};
 }

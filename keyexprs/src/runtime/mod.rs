@@ -3,7 +3,7 @@
 //! presence, one node per id ([`claim_id`]), the latest-policy query, the stop signal, the
 //! stats publisher and watcher, the exactly-once [`BatchSender`] of both actors, the exit on
 //! a panic of any thread ([`exit_on_panic`]), the test-only fault switches
-//! ([`fault_armed`]), and the child processes and free ports of the CLI, the benchmarks and
+//! ([`crate::fault_armed!`]), and the child processes and free ports of the CLI, the benchmarks and
 //! the tests ([`ChildProc`], [`free_port`]).
 
 mod children;
@@ -20,7 +20,6 @@ mod stop;
 
 pub use children::{free_port, last_json_line, ChildProc};
 pub use claim::{claim_id, ID_CLAIM_GRACE};
-pub use fault_switch::fault_armed;
 pub use latest::{fetch_latest_policy, newest_policy};
 pub use logging::{init_logging, LogBudget};
 pub use panic::{exit_on_panic, EXIT_PANIC};

@@ -28,11 +28,14 @@ pub const MAX_MESSAGE_BYTES: usize = 4 << 20;
 /// its reconnections for longer than a 30 s drain, in 5 of 12 runs. With 15 s the
 /// old link has failed before the node closes, and the site rejoined 22-23 s after the cut
 /// in every run. Routers keep Zenoh's 5 s: a router blocked on one slow node holds back
-/// the others.
+/// the others. A `--zenoh-config` that sets its own value keeps it.
 pub const NODE_BLOCK_WAIT_US: u64 = 15_000_000;
 
 /// The config key of [`NODE_BLOCK_WAIT_US`].
 const BLOCK_WAIT_KEY: &str = "transport/link/tx/queue/congestion_control/block/wait_before_close";
+
+/// Zenoh's own default of [`BLOCK_WAIT_KEY`], µs.
+const ZENOH_DEFAULT_BLOCK_WAIT: &str = "5000000";
 
 /// Zenoh's own default of `transport/link/rx/max_message_size`.
 const ZENOH_DEFAULT_MAX_MESSAGE: &str = "1073741824";
@@ -154,7 +157,9 @@ impl ZenohArgs {
         if let Some(m) = self.mode {
             c.insert_json5("mode", &format!("{:?}", m.as_str()))?;
         }
-        if c.get_json("mode")? != "\"router\"" {
+        if c.get_json("mode")? != "\"router\""
+            && c.get_json(BLOCK_WAIT_KEY)? == ZENOH_DEFAULT_BLOCK_WAIT
+        {
             c.insert_json5(BLOCK_WAIT_KEY, &NODE_BLOCK_WAIT_US.to_string())?;
         }
         if !self.listen.is_empty() {
@@ -245,5 +250,31 @@ mod tests {
                 "client"
             ]
         );
+    }
+
+    #[test]
+    fn a_config_file_keeps_its_own_block_wait() {
+        let dir = std::env::temp_dir().join(format!("zenoh-args-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let with_own = dir.join("own.json5");
+        let wait = "{transport: {link: {tx: {queue: {congestion_control: {block: {wait_before_close: 2000000}}}}}}}";
+        std::fs::write(
+            &with_own,
+            format!("{{mode: \"peer\", {}}}", &wait[1..wait.len() - 1]),
+        )
+        .unwrap();
+        let without = dir.join("plain.json5");
+        std::fs::write(&without, "{mode: \"client\"}").unwrap();
+        let read = |path: &std::path::Path| {
+            let args = ZenohArgs {
+                zenoh_config: Some(path.to_path_buf()),
+                ..ZenohArgs::default()
+            };
+            args.config().unwrap().get_json(BLOCK_WAIT_KEY).unwrap()
+        };
+        let (own, plain) = (read(&with_own), read(&without));
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(own, "2000000");
+        assert_eq!(plain, NODE_BLOCK_WAIT_US.to_string());
     }
 }

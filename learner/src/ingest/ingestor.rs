@@ -117,9 +117,7 @@ impl Ingestor {
         };
         match admission {
             BookAdmission::Ledger(Admission::New) => {}
-            BookAdmission::Ledger(Admission::Duplicate)
-                if keyexprs::runtime::fault_armed("dedup_off") =>
-            {
+            BookAdmission::Ledger(Admission::Duplicate) if keyexprs::fault_armed!("dedup_off") => {
                 // Broken on purpose: the duplicate's transitions go into the model again
                 // (the ledgers and counters stay as they were).
                 check_transitions(&batch, &self.cfg)?;

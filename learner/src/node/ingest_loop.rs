@@ -185,7 +185,7 @@ impl IngestLoop {
         version: u64,
         final_agent: Option<AnyLearner>,
     ) -> anyhow::Result<()> {
-        if keyexprs::runtime::fault_armed("ack_before_durable") {
+        if keyexprs::fault_armed!("ack_before_durable") {
             // Broken on purpose: acks go out first, and the state is made durable only at
             // every tenth round (and at shutdown).
             self.send_acks();

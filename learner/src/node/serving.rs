@@ -145,7 +145,7 @@ fn make_policies(
             }
             Err(RecvTimeoutError::Disconnected) => break,
         };
-        if keyexprs::runtime::fault_armed("planner_panic") {
+        if keyexprs::fault_armed!("planner_panic") {
             panic!("fault switch planner_panic");
         }
         let started = Instant::now();

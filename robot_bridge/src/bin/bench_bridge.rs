@@ -6,12 +6,16 @@
 //! |period - 16.667 ms|), the bridge process's CPU use (user + system time over wall time,
 //! in % of one core; the bench's own two subscribers are included), and the time from a real
 //! batch leaving the bridge (seen on the wire by this process) to the first published
-//! policy whose `real_transitions` covers it.
+//! policy whose `real_transitions` covers it. Then `--estop-rounds` e-stops on `cmd/estop`,
+//! each landed at another point of the control period while the robot acts: the time from
+//! the put to the instant the virtual valves vented (the robot's valve probe), against the
+//! bound of one control period.
 
 use agents::experiment::percentile;
 use clap::Parser;
 use keyexprs::runtime::{free_port, ChildProc, Mode, ZenohArgs};
-use keyexprs::{decode, FleetKeys, Policy, Source, TransitionBatch};
+use keyexprs::SCHEMA_VERSION;
+use keyexprs::{decode, EStop, FleetKeys, Policy, SafetyState, Source, TransitionBatch};
 use robot_bridge::config::{HardwareConfig, VirtualConfig};
 use robot_bridge::{Bridge, BridgeConfig};
 use serde::Serialize;
@@ -20,13 +24,17 @@ use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// Benchmarks the robot bridge: 60 Hz loop jitter, CPU, transition-to-policy latency.
+/// Benchmarks the robot bridge: 60 Hz loop jitter, CPU, transition-to-policy latency,
+/// e-stop latency.
 #[derive(Parser)]
 #[command(name = "bench-bridge", version, about)]
 struct Cli {
     /// Seconds of bridge operation measured.
     #[arg(long, default_value_t = 30.0)]
     seconds: f64,
+    /// E-stops measured after that (engaged on `cmd/estop`, then released).
+    #[arg(long, default_value_t = 30)]
+    estop_rounds: u32,
     /// Write the figures as one JSON object to this file.
     #[arg(long, value_name = "PATH")]
     json: Option<PathBuf>,
@@ -47,6 +55,11 @@ struct Figures {
     latency_samples: usize,
     transition_to_policy_p50_ms: f64,
     transition_to_policy_max_ms: f64,
+    estop_rounds: usize,
+    estop_p50_ms: f64,
+    estop_max_ms: f64,
+    control_period_ms: f64,
+    estops_within_one_period: usize,
 }
 
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
@@ -169,6 +182,7 @@ async fn main() -> anyhow::Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds()? - cpu0;
     let st = bridge.status();
+    let estop = estop_latencies(&bridge, &session, &keys, cli.estop_rounds).await?;
     let summary = bridge.shutdown().await?;
     tokio::time::sleep(Duration::from_millis(500)).await;
 
@@ -198,6 +212,14 @@ async fn main() -> anyhow::Result<()> {
         latency_samples: lat.len(),
         transition_to_policy_p50_ms: percentile(&lat, 0.5).unwrap_or(f64::NAN),
         transition_to_policy_max_ms: lat.iter().copied().fold(f64::NAN, f64::max),
+        estop_rounds: estop.len(),
+        estop_p50_ms: percentile(&estop, 0.5).unwrap_or(f64::NAN),
+        estop_max_ms: estop.iter().copied().fold(f64::NAN, f64::max),
+        control_period_ms: 1e3 / cfg.control_hz,
+        estops_within_one_period: estop
+            .iter()
+            .filter(|&&ms| ms < 1e3 / cfg.control_hz)
+            .count(),
     };
     println!(
         "bench-bridge: {:.1} s at {} Hz on the virtual robot",
@@ -215,10 +237,75 @@ async fn main() -> anyhow::Result<()> {
         "  transition -> policy on loopback: p50 {:.1} ms, max {:.1} ms over {} batches ({} real transitions)",
         f.transition_to_policy_p50_ms, f.transition_to_policy_max_ms, f.latency_samples, f.real_transitions
     );
+    println!(
+        "  e-stop on cmd/estop -> valves vented: p50 {:.2} ms, max {:.2} ms; {} of {} within one period ({:.2} ms)",
+        f.estop_p50_ms, f.estop_max_ms, f.estops_within_one_period, f.estop_rounds, f.control_period_ms
+    );
     if let Some(p) = cli.json {
         std::fs::write(&p, serde_json::to_vec_pretty(&f)?)?;
     }
     session.close().await.map_err(anyhow::Error::from_boxed)?;
     let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// `rounds` e-stops on `cmd/estop` while the robot acts, each put at another offset into
+/// the control period: ms from the put to the valves' venting, sorted. Each is released
+/// before the next.
+async fn estop_latencies(
+    bridge: &Bridge,
+    session: &zenoh::Session,
+    keys: &FleetKeys,
+    rounds: u32,
+) -> anyhow::Result<Vec<f64>> {
+    let probe = bridge
+        .probe()
+        .ok_or_else(|| anyhow::anyhow!("the virtual robot has no valve probe"))?
+        .clone();
+    let publisher = session
+        .declare_publisher(keys.estop("bench")?)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    let message = |engage: bool| {
+        serde_json::to_vec(&EStop {
+            schema_version: SCHEMA_VERSION,
+            engage,
+            reason: "bench-bridge".into(),
+            robot: None,
+            by: "bench".into(),
+        })
+    };
+    let period_us = 16_667 / rounds.max(1) as u64;
+    let mut latencies = Vec::new();
+    for round in 0..rounds {
+        until("the robot to act with open valves", || {
+            bridge.status().safety.state == SafetyState::Acting && probe.vented_since().is_none()
+        })
+        .await?;
+        tokio::time::sleep(Duration::from_micros(period_us * round as u64)).await;
+        let sent = Instant::now();
+        publisher
+            .put(message(true)?)
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        until("the valves to vent", || probe.vented_since().is_some()).await?;
+        let vented = probe.vented_since().unwrap_or(sent);
+        latencies.push(vented.saturating_duration_since(sent).as_secs_f64() * 1e3);
+        publisher
+            .put(message(false)?)
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+    }
+    latencies.sort_by(f64::total_cmp);
+    Ok(latencies)
+}
+
+/// Polls `done` every 2 ms for up to 10 s.
+async fn until(what: &str, mut done: impl FnMut() -> bool) -> anyhow::Result<()> {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !done() {
+        anyhow::ensure!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
     Ok(())
 }

@@ -157,7 +157,7 @@ impl Journal {
         fsync: bool,
     ) -> Result<Self, JournalError> {
         fs::create_dir_all(dir)?;
-        if keyexprs::runtime::fault_armed("journal_delete_on_open") {
+        if keyexprs::fault_armed!("journal_delete_on_open") {
             for e in fs::read_dir(dir)?.filter_map(|e| e.ok()) {
                 if e.path().extension().is_some_and(|x| x == "seg") {
                     fs::remove_file(e.path())?;
@@ -208,7 +208,7 @@ impl Journal {
         transitions: u64,
         payload: &[u8],
     ) -> Result<(), JournalError> {
-        if keyexprs::runtime::fault_armed("journal_enospc") {
+        if keyexprs::fault_armed!("journal_enospc") {
             return Err(std::io::Error::from_raw_os_error(libc::ENOSPC).into());
         }
         let record = RECORD_HEADER + payload.len() as u64;

@@ -10,9 +10,10 @@ use sim::config::SimConfig;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// A fresh scratch directory for test `name`.
+/// A fresh scratch directory for test `name`, under Cargo's scratch folder for integration
+/// tests (`target/tmp`): emptied here, so a rerun replaces it instead of adding one more.
 pub fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("bridge-test-{name}-{}", std::process::id()));
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("bridge-test-{name}"));
     let _ = std::fs::remove_dir_all(&d);
     d
 }

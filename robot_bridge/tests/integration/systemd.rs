@@ -5,9 +5,7 @@
 //! journal returns ENOSPC while the robot acts, the process vents, says `STOPPING=1` and
 //! exits non-zero (so that systemd restarts it) instead of living on without its courier.
 
-mod common;
-
-use common::{config, dir, peer_of, policy};
+use crate::common::{config, dir, peer_of, policy};
 use keyexprs::runtime::{free_port, ChildProc};
 use keyexprs::{encode, FleetKeys};
 use std::os::unix::net::UnixDatagram;
@@ -25,7 +23,10 @@ async fn the_bridge_feeds_the_watchdog_and_exits_non_zero_when_its_journal_fails
     cfg.control_priority = Some(10);
     let scratch = dir("systemd");
     std::fs::create_dir_all(&scratch).unwrap();
-    let socket_path = scratch.join("notify.sock");
+    // A socket's path is limited to 107 bytes, which a deep checkout's `target/tmp` may pass.
+    let socket_path =
+        std::env::temp_dir().join(format!("bridge-notify-{}.sock", std::process::id()));
+    let _ = std::fs::remove_file(&socket_path);
     let socket = UnixDatagram::bind(&socket_path).unwrap();
     socket
         .set_read_timeout(Some(Duration::from_millis(100)))
@@ -106,6 +107,7 @@ async fn the_bridge_feeds_the_watchdog_and_exits_non_zero_when_its_journal_fails
             break status;
         }
     };
+    let _ = std::fs::remove_file(&socket_path);
     let log = std::fs::read_to_string(scratch.join("robot-bridge.log")).unwrap_or_default();
     assert!(
         !status.success(),

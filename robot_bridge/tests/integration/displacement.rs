@@ -1,9 +1,7 @@
 //! The robot's transitions carry the body's displacement over each primitive (schema 2), as
 //! the learner receives them from a real in-process bridge on the virtual robot.
 
-mod common;
-
-use common::{bridge_and_peer, config, policy};
+use crate::common::{bridge_and_peer, config, policy};
 use keyexprs::{decode, FleetKeys, Source, TransitionBatch};
 use std::time::Duration;
 

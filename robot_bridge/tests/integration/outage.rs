@@ -80,7 +80,7 @@ fn learner(name: &str, fleet: &str, endpoint: &str, ckpt: &Path, dir: &Path) -> 
 #[tokio::test(flavor = "multi_thread")]
 async fn learner_outage_loses_nothing_and_counts_nothing_twice() {
     let fleet = "outage";
-    let dir = std::env::temp_dir().join(format!("bridge-outage-{}", std::process::id()));
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bridge-outage");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
