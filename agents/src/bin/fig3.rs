@@ -34,6 +34,10 @@ struct Args {
     /// with --k-sweep the default is that of the sweep, 10).
     #[arg(long, default_value_t = 10)]
     seeds: u64,
+    /// The first seed: the runs use seeds first-seed to first-seed + seeds - 1. Pick
+    /// parameters on other seeds than those a result is reported on.
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Steps (samples) per run: long enough by default for every learner to reach both
     /// thresholds (100000; with --k-sweep 60000).
     #[arg(long, default_value_t = 100_000)]
@@ -98,6 +102,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if args.seeds == 0 || args.steps == 0 || args.eval_every == 0 || args.csv_every == 0 {
         return Err("--seeds, --steps, --eval-every and --csv-every must be positive".into());
     }
+    if args.first_seed.checked_add(args.seeds).is_none() {
+        return Err("--first-seed + --seeds overflows a 64-bit seed".into());
+    }
     let m = args
         .m
         .unwrap_or_else(|| l1_known_threshold(5, args.known_epsilon, args.delta));
@@ -120,7 +127,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&args.out)?;
 
     let args = &args;
-    let jobs: Vec<Job> = (0..args.seeds)
+    let jobs: Vec<Job> = (args.first_seed..args.first_seed + args.seeds)
         .flat_map(|seed| {
             kinds.into_iter().map(move |kind| Job {
                 kind,
@@ -143,7 +150,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args,
         &format!("{} on the generative model", sc_kind.name()),
         |i, progress| {
-            let (seed, allocation) = (i / ALLOCATIONS.len(), ALLOCATIONS[i % ALLOCATIONS.len()].1);
+            let seed = args.first_seed as usize + i / ALLOCATIONS.len();
+            let allocation = ALLOCATIONS[i % ALLOCATIONS.len()].1;
             let grid = GridConfig {
                 seed: seed as u64,
                 n_types: args.types,
@@ -465,6 +473,7 @@ fn summarise(
     json!({
         "environment": format!("grid 16x16, {} terrain types, 4 actions, 5 outcomes", args.types),
         "seeds": args.seeds,
+        "first_seed": args.first_seed,
         "steps": args.steps,
         "m": m,
         "m_from": format!("L1 bound, epsilon {} delta {} (unless --m)", args.known_epsilon, args.delta),

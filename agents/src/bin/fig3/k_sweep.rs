@@ -84,7 +84,7 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
     let mut jobs = Vec::new();
     let mut labels = Vec::new();
     for &true_k in &args.k_values {
-        for seed in 0..args.seeds {
+        for seed in args.first_seed..args.first_seed + args.seeds {
             for arm in Arm::ALL {
                 let base = LearnerParams {
                     m,
@@ -122,7 +122,7 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
         .zip(&traces)
         .map(|(&(k, arm, c), t)| (k, arm, c, t))
         .collect();
-    write_csv(&args.out.join("k_sweep.csv"), &runs, args.steps)?;
+    write_csv(&args.out.join("k_sweep.csv"), &runs, args)?;
     let summary = summarise(args, m, &runs);
     draw_svg(&args.out.join("k_sweep.svg"), args, &summary)?;
     std::fs::write(
@@ -158,13 +158,14 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
 
 type Run<'a> = (usize, Arm, Option<Clusters>, &'a RunTrace);
 
-fn write_csv(path: &Path, runs: &[Run], steps: usize) -> std::io::Result<()> {
+fn write_csv(path: &Path, runs: &[Run], args: &Args) -> std::io::Result<()> {
+    let steps = args.steps;
     let mut out = String::from(
         "true_k,arm,learner,clusters,seed,samples_to_model_precision,model_censored,samples_to_policy,policy_censored,final_model_error,final_n_types,final_type_ari,min_consecutive_ari,mean_consecutive_ari\n",
     );
     let mut seed = std::collections::HashMap::new();
     for &(k, arm, clusters, t) in runs {
-        let s = seed.entry((k, arm.label())).or_insert(0u64);
+        let s = seed.entry((k, arm.label())).or_insert(args.first_seed);
         out.push_str(&format!(
             "{k},{},{},{},{s},{},{},{},{},{:.5},{},{:.4},{:.4},{:.6}\n",
             arm.label(),
@@ -305,6 +306,7 @@ fn summarise(args: &Args, m: f64, runs: &[Run]) -> Value {
             "oracle": "RAM-Rmax with the true types",
         },
         "seeds": args.seeds,
+        "first_seed": args.first_seed,
         "steps": args.steps,
         "m": m,
         "epsilon_model": args.epsilon_model,
