@@ -39,6 +39,20 @@ pub struct EStop {
     pub by: String,
 }
 
+impl EStop {
+    /// An e-stop command of today's schema from operator `by`, for every robot of the fleet
+    /// (set `robot` to address one): `engage` engages, `false` releases.
+    pub fn command(engage: bool, by: &str, reason: &str) -> Self {
+        EStop {
+            schema_version: crate::SCHEMA_VERSION,
+            engage,
+            reason: reason.into(),
+            robot: None,
+            by: by.into(),
+        }
+    }
+}
+
 /// A planar pose from external localisation, in the arena frame of the sim config
 /// (origin at the lower-left corner of the cell grid, metres and radians from +x).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

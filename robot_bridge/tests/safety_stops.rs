@@ -12,8 +12,8 @@ mod common;
 use agents::envs::snake::Pose2;
 use common::{bridge_and_peer, config, dir, policy};
 use keyexprs::runtime::ZenohArgs;
+use keyexprs::FleetKeys;
 use keyexprs::{EStop, SafetyState};
-use keyexprs::{FleetKeys, SCHEMA_VERSION};
 use robot_bridge::config::PoseSourceKind;
 use robot_bridge::Bridge;
 use std::time::{Duration, Instant};
@@ -22,14 +22,7 @@ const PERIOD: Duration = Duration::from_micros(16_667);
 
 /// The JSON message on `cmd/estop/test` that engages or releases the e-stop.
 fn estop(engage: bool) -> Vec<u8> {
-    serde_json::to_vec(&EStop {
-        schema_version: SCHEMA_VERSION,
-        engage,
-        reason: "test".into(),
-        robot: None,
-        by: "test".into(),
-    })
-    .unwrap()
+    serde_json::to_vec(&EStop::command(engage, "test", "test")).unwrap()
 }
 
 async fn wait_for(what: &str, within: Duration, mut f: impl FnMut() -> bool) {

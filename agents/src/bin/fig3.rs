@@ -127,7 +127,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&args.out)?;
 
     let args = &args;
-    let jobs: Vec<Job> = (args.first_seed..args.first_seed + args.seeds)
+    let jobs: Vec<Job> = args
+        .seed_range()
         .flat_map(|seed| {
             kinds.into_iter().map(move |kind| Job {
                 kind,
@@ -248,6 +249,13 @@ fn interval(v: &Value, digits: usize) -> String {
     match (v[0].as_f64(), v[1].as_f64()) {
         (Some(lo), Some(hi)) => format!("[{lo:.digits$}, {hi:.digits$}]"),
         _ => "[-]".into(),
+    }
+}
+
+impl Args {
+    /// The seeds the runs use: `first_seed .. first_seed + seeds`.
+    fn seed_range(&self) -> std::ops::Range<u64> {
+        self.first_seed..self.first_seed + self.seeds
     }
 }
 

@@ -8,7 +8,6 @@
 use keyexprs::runtime::{print_summary, wait_for_stop, ZenohArgs};
 use keyexprs::{
     check_segment, from_json, to_json, BridgeStats, EStop, FleetKeys, Role, SafetyState,
-    SCHEMA_VERSION,
 };
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -83,11 +82,8 @@ pub(super) async fn run(cmd: &EStopCommand) -> anyhow::Result<()> {
     let keys = FleetKeys::new(&args.zenoh.fleet)?;
     let key = keys.estop(&by)?;
     let msg = to_json(&EStop {
-        schema_version: SCHEMA_VERSION,
-        engage,
-        reason: args.reason.clone(),
         robot: Some(args.robot.clone()),
-        by,
+        ..EStop::command(engage, &by, &args.reason)
     })?;
     let session = args.zenoh.open().await.map_err(anyhow::Error::from_boxed)?;
     let publisher = session

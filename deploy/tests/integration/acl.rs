@@ -127,14 +127,7 @@ async fn the_acl_keeps_each_node_to_its_own_keys() {
     put_forged_batch(&robot, FLEET, Source::Real, "pi").await;
 
     // The e-stop reaches a robot only, and only from an operator on its own key.
-    let estop = serde_json::to_vec(&EStop {
-        schema_version: SCHEMA_VERSION,
-        engage: true,
-        reason: "acl test".into(),
-        robot: None,
-        by: "test".into(),
-    })
-    .unwrap();
+    let estop = serde_json::to_vec(&EStop::command(true, "test", "acl test")).unwrap();
     control
         .put(keys.estop("control").unwrap(), estop.clone())
         .await

@@ -257,10 +257,9 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("zenoh-args-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let with_own = dir.join("own.json5");
-        let wait = "{transport: {link: {tx: {queue: {congestion_control: {block: {wait_before_close: 2000000}}}}}}}";
         std::fs::write(
             &with_own,
-            format!("{{mode: \"peer\", {}}}", &wait[1..wait.len() - 1]),
+            "{mode: \"peer\", transport: {link: {tx: {queue: {congestion_control: {block: {wait_before_close: 2000000}}}}}}}",
         )
         .unwrap();
         let without = dir.join("plain.json5");

@@ -14,7 +14,6 @@
 use agents::experiment::percentile;
 use clap::Parser;
 use keyexprs::runtime::{free_port, ChildProc, Mode, ZenohArgs};
-use keyexprs::SCHEMA_VERSION;
 use keyexprs::{decode, EStop, FleetKeys, Policy, SafetyState, Source, TransitionBatch};
 use robot_bridge::config::{HardwareConfig, VirtualConfig};
 use robot_bridge::{Bridge, BridgeConfig};
@@ -182,7 +181,8 @@ async fn main() -> anyhow::Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds()? - cpu0;
     let st = bridge.status();
-    let estop = estop_latencies(&bridge, &session, &keys, cli.estop_rounds).await?;
+    let period = Duration::from_secs_f64(1.0 / cfg.control_hz);
+    let estop = estop_latencies(&bridge, &session, &keys, cli.estop_rounds, period).await?;
     let summary = bridge.shutdown().await?;
     tokio::time::sleep(Duration::from_millis(500)).await;
 
@@ -215,10 +215,10 @@ async fn main() -> anyhow::Result<()> {
         estop_rounds: estop.len(),
         estop_p50_ms: percentile(&estop, 0.5).unwrap_or(f64::NAN),
         estop_max_ms: estop.iter().copied().fold(f64::NAN, f64::max),
-        control_period_ms: 1e3 / cfg.control_hz,
+        control_period_ms: period.as_secs_f64() * 1e3,
         estops_within_one_period: estop
             .iter()
-            .filter(|&&ms| ms < 1e3 / cfg.control_hz)
+            .filter(|&&ms| ms < period.as_secs_f64() * 1e3)
             .count(),
     };
     println!(
@@ -250,13 +250,14 @@ async fn main() -> anyhow::Result<()> {
 }
 
 /// `rounds` e-stops on `cmd/estop` while the robot acts, each put at another offset into
-/// the control period: ms from the put to the valves' venting, sorted. Each is released
+/// the control period `period`: ms from the put to the valves' venting, sorted. Each is released
 /// before the next.
 async fn estop_latencies(
     bridge: &Bridge,
     session: &zenoh::Session,
     keys: &FleetKeys,
     rounds: u32,
+    period: Duration,
 ) -> anyhow::Result<Vec<f64>> {
     let probe = bridge
         .probe()
@@ -266,23 +267,16 @@ async fn estop_latencies(
         .declare_publisher(keys.estop("bench")?)
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    let message = |engage: bool| {
-        serde_json::to_vec(&EStop {
-            schema_version: SCHEMA_VERSION,
-            engage,
-            reason: "bench-bridge".into(),
-            robot: None,
-            by: "bench".into(),
-        })
-    };
-    let period_us = 16_667 / rounds.max(1) as u64;
+    let message =
+        |engage: bool| serde_json::to_vec(&EStop::command(engage, "bench", "bench-bridge"));
+    let step = period / rounds.max(1);
     let mut latencies = Vec::new();
     for round in 0..rounds {
         until("the robot to act with open valves", || {
             bridge.status().safety.state == SafetyState::Acting && probe.vented_since().is_none()
         })
         .await?;
-        tokio::time::sleep(Duration::from_micros(period_us * round as u64)).await;
+        tokio::time::sleep(step * round).await;
         let sent = Instant::now();
         publisher
             .put(message(true)?)

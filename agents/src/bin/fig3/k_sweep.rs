@@ -84,7 +84,7 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
     let mut jobs = Vec::new();
     let mut labels = Vec::new();
     for &true_k in &args.k_values {
-        for seed in args.first_seed..args.first_seed + args.seeds {
+        for seed in args.seed_range() {
             for arm in Arm::ALL {
                 let base = LearnerParams {
                     m,
