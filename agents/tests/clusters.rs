@@ -16,13 +16,15 @@ use agents::learners::Learner;
 use agents::learners::OutcomeLikelihood;
 use agents::learners::{AnyLearner, Clusters, LearnerKind, LearnerParams};
 use agents::learners::{ScRmaxAuto, ScRmaxAutoConfig};
-use agents::model::{CountTable, RamSpec, Transition};
+use agents::model::{CountTable, Displacement, RamSpec, Transition};
 use agents::planning::ValueIteration;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Adds `n` samples of state `s` drawn from `laws` (`A x H`, the state's true type), actions uniform.
+/// Adds `n` samples of state `s` drawn from `laws` (`A x H`, the state's true type), actions
+/// uniform. Each carries a displacement that grows with its outcome, so the types' pooled
+/// moments are exercised too (the categorical clustering does not score them).
 fn add_samples(counts: &mut CountTable, s: usize, laws: &[f64], n: usize, rng: &mut ChaCha8Rng) {
     let spec = *counts.spec();
     let h = spec.n_outcomes;
@@ -34,7 +36,13 @@ fn add_samples(counts: &mut CountTable, s: usize, laws: &[f64], n: usize, rng: &
             action: a as u16,
             outcome: o as u16,
             reward: 0.0,
-            displacement: None,
+            displacement: Some(Displacement {
+                forward_m: 0.1 * o as f32 + 0.01 * rng.random::<f32>(),
+                lateral_m: 0.01 * rng.random::<f32>(),
+                turn_rad: 0.0,
+                wall_contact: false,
+                off_cell: false,
+            }),
         };
         counts.observe(&t, 1.0).unwrap();
     }
@@ -58,11 +66,7 @@ fn fit(c: &mut CrpClustering, counts: &CountTable) {
     c.full_sweep(counts);
 }
 
-const GRID: RamSpec = RamSpec {
-    n_states: 256,
-    n_actions: 4,
-    n_outcomes: 5,
-};
+const GRID: RamSpec = RamSpec::new(256, 4, 5);
 
 #[test]
 fn types_are_born_when_the_truth_grows_and_die_when_it_shrinks() {
@@ -254,11 +258,7 @@ fn clusters_parse_and_pick_the_learner() {
     assert!(l.observe(&Transition { outcome: 5, ..good }, 1.0).is_err());
     assert!(l.observe(&good, f64::NAN).is_err());
     assert!(l
-        .replace_counts(CountTable::new(RamSpec {
-            n_states: 3,
-            n_actions: 4,
-            n_outcomes: 5
-        }))
+        .replace_counts(CountTable::new(RamSpec::new(3, 4, 5)))
         .is_err());
     assert_eq!(l.counts(), &before);
     // It survives a checkpoint round trip through serde.
@@ -290,11 +290,7 @@ enum Op {
     Split,
 }
 
-const SMALL: RamSpec = RamSpec {
-    n_states: 12,
-    n_actions: 2,
-    n_outcomes: 3,
-};
+const SMALL: RamSpec = RamSpec::new(12, 2, 3);
 
 fn op() -> impl Strategy<Value = Op> {
     prop_oneof![
@@ -314,8 +310,8 @@ fn op() -> impl Strategy<Value = Op> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(96))]
 
-    /// No sequence of moves leaves an empty type, a type whose pooled counts disagree with its
-    /// members, or a state referencing a type that does not exist.
+    /// No sequence of moves leaves an empty type, a type whose pooled counts or moments
+    /// disagree with its members, or a state referencing a type that does not exist.
     #[test]
     fn no_move_leaves_an_empty_type_referenced(
         ops in proptest::collection::vec(op(), 1..40),

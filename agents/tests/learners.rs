@@ -20,11 +20,7 @@ use agents::planning::{Backup, Optimism, ValueIteration};
 /// A 3-state chain 0 -> 1 -> 2 (terminal goal, reward 1). Action 0 "go": outcome 1 moves on;
 /// action 1 "wait": outcome 0 stays.
 fn chain(gamma: f64) -> EnvSpec {
-    let spec = RamSpec {
-        n_states: 3,
-        n_actions: 2,
-        n_outcomes: 2,
-    };
+    let spec = RamSpec::new(3, 2, 2);
     let ram = Ram::new(spec, vec![0, 1, 1, 2, 2, 2]).unwrap();
     let task = Task {
         on_enter: vec![0.0, 0.0, 1.0],
@@ -185,11 +181,7 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
         }
         assert!(l.observe(&good, f64::NAN).is_err());
         assert!(l.observe(&good, -1.0).is_err());
-        let wrong = agents::model::CountTable::new(RamSpec {
-            n_states: 10,
-            n_actions: 4,
-            n_outcomes: 5,
-        });
+        let wrong = agents::model::CountTable::new(RamSpec::new(10, 4, 5));
         assert!(matches!(
             l.observe_counts(&wrong, 1.0),
             Err(agents::model::RamError::ShapeMismatch { .. })

@@ -55,7 +55,7 @@ proptest! {
         obs in proptest::collection::vec((0u32..6, 0u16..2, 0u16..3, 0usize..2), 0..60),
         w_sim in 0.0f64..3.0, w_real in 0.0f64..3.0,
     ) {
-        let spec = RamSpec { n_states: 6, n_actions: 2, n_outcomes: 3 };
+        let spec = RamSpec::new(6, 2, 3 );
         let mut tables = [CountTable::new(spec), CountTable::new(spec)];
         for &(s, a, o, src) in &obs {
             tables[src].observe(&Transition { state: s, action: a, outcome: o, reward: 0.0, displacement: None }, 1.0).unwrap();

@@ -322,11 +322,7 @@ mod tests {
 
     #[test]
     fn all_valid_agrees_with_validate() {
-        let spec = RamSpec {
-            n_states: 70_001,
-            n_actions: 4,
-            n_outcomes: 5,
-        };
+        let spec = RamSpec::new(70_001, 4, 5);
         let good = Transition {
             state: 70_000,
             action: 3,
@@ -399,11 +395,7 @@ mod tests {
 
     #[test]
     fn records_with_bad_flags_are_refused() {
-        let spec = RamSpec {
-            n_states: 4,
-            n_actions: 4,
-            n_outcomes: 5,
-        };
+        let spec = RamSpec::new(4, 4, 5);
         let t = Transition::discrete(1, 2, 3, 0.5);
         let record = PackedTransitions::from_transitions(&[t]).0.into_owned();
         assert!(PackedTransitions(Cow::Owned(record.clone())).all_valid(&spec));

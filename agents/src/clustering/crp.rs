@@ -33,7 +33,7 @@ use super::dirichlet_multinomial::ln_gamma;
 use super::farthest_first::state_total;
 use super::normal_wishart::NormalWishart;
 use super::pool::{Pool, StateCounts};
-use crate::model::{CountTable, RamSpec};
+use crate::model::{CountTable, Moments, RamSpec};
 use serde::{Deserialize, Serialize};
 
 /// A state without data has no type.
@@ -159,14 +159,15 @@ impl CrpClustering {
         }
     }
 
-    /// Re-pools every type from `counts` under the current assignment (the counts of
-    /// assigned states may have grown since). A state whose data vanished leaves its type.
-    /// Cost `O(S A H)`.
+    /// Re-pools every type's counts and displacement moments from `counts` under the
+    /// current assignment (the data of assigned states may have grown since). A state whose
+    /// data vanished leaves its type. Cost `O(S A H)`.
     pub fn repool(&mut self, counts: &CountTable) {
         let h = self.spec.n_outcomes;
         for p in &mut self.pools {
             p.counts.fill(0.0);
             p.visits.fill(0.0);
+            p.moments.fill(Moments::default());
         }
         let mut gone = Vec::new();
         for s in 0..self.spec.n_states {
@@ -183,6 +184,7 @@ impl CrpClustering {
                     pool.visits[a] += c;
                     any |= c > 0.0;
                 }
+                pool.moments[a].add_weighted(counts.moments().get(s, a), 1.0);
             }
             if !any {
                 gone.push(s);
@@ -292,8 +294,8 @@ impl CrpClustering {
             .sum()
     }
 
-    /// Checks the invariants every move keeps: every type has members, its size and pooled
-    /// visits match the assignment, and no state references a missing type.
+    /// Checks the invariants every move keeps: every type has members, its size, pooled
+    /// visits and pooled moment weights match the assignment, and no state references a missing type.
     pub fn check(&self, counts: &CountTable) -> Result<(), String> {
         let mut sizes = vec![0usize; self.pools.len()];
         for (s, &z) in self.assignment.iter().enumerate() {
@@ -324,6 +326,16 @@ impl CrpClustering {
                         pool.visits[a]
                     ));
                 }
+                let want: f64 = (0..self.spec.n_states)
+                    .filter(|&s| self.assignment[s] == k as u32)
+                    .map(|s| counts.moments().get(s, a).weight)
+                    .sum();
+                let pooled = pool.moments[a].weight;
+                if (want - pooled).abs() > 1e-6 * (1.0 + want) {
+                    return Err(format!(
+                        "type {k} action {a}: pooled moment weight {pooled} want {want}"
+                    ));
+                }
             }
         }
         Ok(())
@@ -337,11 +349,7 @@ mod tests {
 
     #[test]
     fn predictive_is_the_ratio_of_marginals_and_the_posterior_mean_for_one_count() {
-        let spec = RamSpec {
-            n_states: 2,
-            n_actions: 2,
-            n_outcomes: 3,
-        };
+        let spec = RamSpec::new(2, 2, 3);
         let mut counts = CountTable::new(spec);
         for (s, a, o, n) in [
             (0, 0, 0, 3),

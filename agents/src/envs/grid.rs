@@ -149,14 +149,7 @@ impl GridWorld {
                 eta.push(if walls[t] { s as StateId } else { t as StateId });
             }
         }
-        let ram = Ram::new(
-            RamSpec {
-                n_states: n,
-                n_actions: 4,
-                n_outcomes: 5,
-            },
-            eta,
-        )?;
+        let ram = Ram::new(RamSpec::new(n, 4, 5), eta)?;
         let mut on_enter = vec![0.0; n];
         on_enter[goal] = 1.0;
         let mut terminal = vec![false; n];

@@ -102,14 +102,7 @@ pub fn heading_grid(width: usize, height: usize, headings: usize) -> Result<EnvS
             eta.push(((ny * width as i64 + nx) * headings as i64 + nh) as StateId);
         }
     }
-    let ram = Ram::new(
-        RamSpec {
-            n_states: n,
-            n_actions: 9,
-            n_outcomes: 27,
-        },
-        eta,
-    )?;
+    let ram = Ram::new(RamSpec::new(n, 9, 27), eta)?;
     let mut on_enter = vec![0.0; n];
     let mut terminal = vec![false; n];
     for h in 0..headings {

@@ -158,11 +158,7 @@ impl CountTable {
             });
         }
         let (na, h) = (self.spec.n_actions, self.spec.n_outcomes);
-        let spec = RamSpec {
-            n_states: sites.n_sites(),
-            n_actions: sites.n_frames() * na,
-            n_outcomes: h,
-        };
+        let spec = RamSpec::new(sites.n_sites(), sites.n_frames() * na, h);
         let mut out = CountTable::new(spec);
         for s in 0..self.spec.n_states {
             let (g, f) = (sites.site(s), sites.frame(s));
@@ -210,11 +206,7 @@ mod tests {
 
     #[test]
     fn a_table_read_from_elsewhere_is_checked() {
-        let spec = RamSpec {
-            n_states: 2,
-            n_actions: 1,
-            n_outcomes: 2,
-        };
+        let spec = RamSpec::new(2, 1, 2);
         let good = CountTable::from_vec(spec, vec![1.0, 2.0, 0.0, 3.0]).unwrap();
         assert!(good.check().is_ok());
         let broken = [
@@ -253,11 +245,7 @@ mod tests {
 
     #[test]
     fn folding_sums_each_sites_states_per_frame_and_keeps_a_per_state_table() {
-        let spec = RamSpec {
-            n_states: 4,
-            n_actions: 2,
-            n_outcomes: 3,
-        };
+        let spec = RamSpec::new(4, 2, 3);
         let mut t = CountTable::new(spec);
         let d = Displacement {
             forward_m: 0.2,

@@ -204,11 +204,7 @@ mod tests {
 
     #[test]
     fn wall_contacts_and_off_cell_relocations_stay_out_of_the_moments() {
-        let spec = RamSpec {
-            n_states: 2,
-            n_actions: 2,
-            n_outcomes: 3,
-        };
+        let spec = RamSpec::new(2, 2, 3);
         let mut t = MomentTable::new(spec);
         let d = Displacement {
             forward_m: 0.1,

@@ -40,6 +40,15 @@ pub struct RamSpec {
 }
 
 impl RamSpec {
+    /// The sizes `|S|`, `|A|` and `H`, in that order.
+    pub const fn new(n_states: usize, n_actions: usize, n_outcomes: usize) -> Self {
+        RamSpec {
+            n_states,
+            n_actions,
+            n_outcomes,
+        }
+    }
+
     /// Checks a state index.
     pub fn check_state(&self, s: StateId) -> Result<usize, RamError> {
         in_range(s as usize, self.n_states).ok_or(RamError::StateOutOfRange {

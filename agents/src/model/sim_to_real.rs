@@ -77,11 +77,7 @@ mod tests {
 
     #[test]
     fn sim_is_capped_and_real_takes_over() {
-        let spec = RamSpec {
-            n_states: 1,
-            n_actions: 1,
-            n_outcomes: 2,
-        };
+        let spec = RamSpec::new(1, 1, 2);
         let t = |o| Transition {
             state: 0,
             action: 0,

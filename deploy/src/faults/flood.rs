@@ -327,11 +327,7 @@ mod tests {
 
     #[test]
     fn every_hostile_kind_is_refused_and_leaves_the_counts_alone() {
-        let spec = RamSpec {
-            n_states: 16,
-            n_actions: 4,
-            n_outcomes: 5,
-        };
+        let spec = RamSpec::new(16, 4, 5);
         let t = Target {
             fleet: "f".into(),
             env_hash: 99,

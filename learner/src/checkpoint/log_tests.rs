@@ -13,18 +13,10 @@ use std::path::{Path, PathBuf};
 const KEY: &str = "snake/f/v1/transitions/sim/w0";
 
 /// A state of 20 000 cells: its snapshot dwarfs a round of small batches.
-const LARGE: RamSpec = RamSpec {
-    n_states: 1000,
-    n_actions: 4,
-    n_outcomes: 5,
-};
+const LARGE: RamSpec = RamSpec::new(1000, 4, 5);
 
 /// A state of 8 cells: a round of batches outgrows its snapshot.
-const SMALL: RamSpec = RamSpec {
-    n_states: 2,
-    n_actions: 2,
-    n_outcomes: 2,
-};
+const SMALL: RamSpec = RamSpec::new(2, 2, 2);
 
 fn config(spec: RamSpec) -> IngestConfig {
     IngestConfig {

@@ -2,11 +2,7 @@
 
 use super::*;
 
-const SPEC: RamSpec = RamSpec {
-    n_states: 2,
-    n_actions: 2,
-    n_outcomes: 2,
-};
+const SPEC: RamSpec = RamSpec::new(2, 2, 2);
 
 /// A checkpoint path in a fresh scratch directory `name`.
 pub(super) fn scratch(name: &str) -> PathBuf {

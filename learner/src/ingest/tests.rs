@@ -10,11 +10,7 @@ use keyexprs::{
 };
 use std::borrow::Cow;
 
-const SPEC: RamSpec = RamSpec {
-    n_states: 4,
-    n_actions: 2,
-    n_outcomes: 3,
-};
+const SPEC: RamSpec = RamSpec::new(4, 2, 3);
 
 /// The learner that acknowledges.
 const ORIGIN: AckOrigin = AckOrigin {

@@ -51,11 +51,7 @@ fn sample(cfg: &SimConfig, seed: u64, samples: usize) -> CountTable {
     }
     let mut batch = MultiSnakeMdp::with_terrains(cfg.clone(), seed, terrains).unwrap();
     let actions: Vec<u16> = labels.iter().map(|l| l.1).collect();
-    let mut table = CountTable::new(RamSpec {
-        n_states: N_TYPES,
-        n_actions,
-        n_outcomes: N_OUTCOMES,
-    });
+    let mut table = CountTable::new(RamSpec::new(N_TYPES, n_actions, N_OUTCOMES));
     for _ in 0..samples {
         for (step, &(k, a)) in batch.step(&actions).iter().zip(&labels) {
             let t = Transition {

@@ -169,11 +169,7 @@ impl SnakeGrid {
 
     /// The relocation action model: `eta` for every state and outcome.
     pub fn ram(&self, n_actions: usize) -> Ram {
-        let spec = RamSpec {
-            n_states: self.n_states(),
-            n_actions,
-            n_outcomes: N_OUTCOMES,
-        };
+        let spec = RamSpec::new(self.n_states(), n_actions, N_OUTCOMES);
         let eta = (0..self.n_states() as StateId)
             .flat_map(|s| (0..N_OUTCOMES as OutcomeId).map(move |o| (s, o)))
             .map(|(s, o)| self.eta(s, o))
