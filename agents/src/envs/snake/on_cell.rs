@@ -37,12 +37,13 @@ pub struct OnCellRule {
 }
 
 impl Default for OnCellRule {
-    /// `L = 0.48` m, `min_share = 0.75`: with 1 m cells, the share at which `snake-types`
-    /// recovered the terrain map (`docs/snake_types.md`).
+    /// `L = 0.48` m, `min_share = 0.9`: with 1 m cells, the share at which `snake-types`
+    /// recovered the terrain map both told `K` and learning it; 0.75 left `auto` with
+    /// boundary types of their own (`docs/snake_types.md`).
     fn default() -> Self {
         OnCellRule {
             body_length_m: 0.48,
-            min_share: 0.75,
+            min_share: 0.9,
         }
     }
 }
