@@ -105,6 +105,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let paper = |env: &EnvSpec, k: usize| {
         let cfg = ScRmaxConfig {
             exploration: Exploration::new(ExplorationMode::RmaxState),
+            neighbour_coupling: 0.0,
             ..ScRmaxConfig::new(k, M, 7)
         };
         ScRmax::new(env, cfg)

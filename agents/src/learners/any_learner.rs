@@ -166,6 +166,11 @@ impl AnyLearner {
                         ExplorationMode::RmaxState => 0.0,
                         ExplorationMode::ModelBonus => defaults.restart_min_samples,
                     },
+                    // ... and plans on each site's own membership.
+                    neighbour_coupling: match p.exploration {
+                        ExplorationMode::RmaxState => 0.0,
+                        ExplorationMode::ModelBonus => defaults.neighbour_coupling,
+                    },
                     ..defaults
                 }
                 .with_likelihood(p.likelihood);

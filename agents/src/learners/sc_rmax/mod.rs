@@ -51,6 +51,11 @@
 //!   "identified" means and how unknown pairs are valued is [`crate::learners::Exploration`]:
 //!   the paper's fictitious `R_max` state, or (the default) every pair on the model with a
 //!   bonus ([`crate::planning::Optimism`]).
+//! - The planning law reads a coupled membership (Eq. S, `neighbours.rs`): types form
+//!   contiguous regions, so `lambda~_gk ∝ lambda_gk exp(beta sum_{h ~ g} lambda~_hk)`, by
+//!   mean-field sweeps from `lambda~ = lambda`, over the sites `h` an outcome of `g` leads to,
+//!   and `P(o | s, a) = sum_k lambda~_{g(s) k} theta_{k f(s) a o}`. EM, `conf`, `nov` and
+//!   `spread` read `lambda`, so the neighbours never make a site look identified.
 //!
 //! Why thresholded (in `rmax-state`), not the soft product `conf_s sum_k lambda_sk [N_ka >= m]`: any doubt `1 - c`
 //! keeps a bonus `(1 - c) R_max / (1 - gamma)`, which with `gamma = 0.95` outweighs the whole
@@ -75,6 +80,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 mod em;
+mod neighbours;
 mod restart;
 
 /// Which data tell SC-Rmax's types apart (module docs).
@@ -133,6 +139,12 @@ pub struct ScRmaxConfig {
     pub restart_tries: usize,
     /// How unknown pairs are valued, and when a state's type is identified.
     pub exploration: Exploration,
+    /// `beta` of Eq. S (module docs): the nats a neighbouring site's membership adds to the
+    /// same type in the law a site is planned with; 0 plans on the site's own membership
+    /// (the paper).
+    pub neighbour_coupling: f64,
+    /// The mean-field sweeps of Eq. S: how many sites away a neighbour's membership reaches.
+    pub neighbour_sweeps: usize,
     /// Which data tell the types apart.
     pub likelihood: OutcomeLikelihood,
     /// Seed of the initial `Theta` (it breaks the symmetry between types).
@@ -162,7 +174,8 @@ impl ScRmaxConfig {
     /// sweep per update (updates come every step online, so EM converges across steps), a
     /// restart test every 100 updates, seeded on states with at least 5 samples (about what
     /// identifying a state's type takes among the grid's laws), `model-bonus` exploration,
-    /// the categorical likelihood.
+    /// a neighbour coupling of one nat a neighbour over five mean-field sweeps (Eq. S;
+    /// `docs/exploration.md` gives the sweep), the categorical likelihood.
     pub fn new(n_types: usize, m: f64, seed: u64) -> Self {
         ScRmaxConfig {
             n_types,
@@ -175,6 +188,8 @@ impl ScRmaxConfig {
             restart_min_samples: 5.0,
             restart_tries: 1,
             exploration: Exploration::default(),
+            neighbour_coupling: 1.0,
+            neighbour_sweeps: 5,
             likelihood: OutcomeLikelihood::Categorical,
             seed,
             vi: ValueIteration::default(),
@@ -213,6 +228,8 @@ pub struct ScRmax {
     log_likelihood: f64,
     updates: usize,
     planner: Planner,
+    /// The sites each site's outcomes lead to (`h ~ g` of Eq. S).
+    neighbours: Vec<Vec<u32>>,
 }
 
 impl ScRmax {
@@ -232,15 +249,18 @@ impl ScRmax {
             && cfg.alpha0 > 0.0
             && cfg.m.is_finite()
             && cfg.restart_min_samples.is_finite()
-            && cfg.restart_tries > 0;
+            && cfg.restart_tries > 0
+            && cfg.neighbour_coupling.is_finite()
+            && cfg.neighbour_coupling >= 0.0;
         if !valid {
             return Err(RamError::InvalidModel(format!(
-                "SC-Rmax needs 0 < damping <= 1, alpha0 > 0, a finite m and restart minimum, and a restart try (got {}, {}, {}, {}, {})",
-                cfg.damping, cfg.alpha0, cfg.m, cfg.restart_min_samples, cfg.restart_tries
+                "SC-Rmax needs 0 < damping <= 1, alpha0 > 0, a finite m and restart minimum, a restart try and a finite neighbour coupling >= 0 (got {}, {}, {}, {}, {}, {})",
+                cfg.damping, cfg.alpha0, cfg.m, cfg.restart_min_samples, cfg.restart_tries, cfg.neighbour_coupling
             )));
         }
         let spec = *env.ram.spec();
         let sites = env.sites.clone();
+        let neighbours = neighbours::site_neighbours(env, &sites);
         let (k, nf, na, h) = (
             cfg.n_types,
             sites.n_frames(),
@@ -292,6 +312,7 @@ impl ScRmax {
             log_likelihood: 0.0,
             updates: 0,
             planner: Planner::new(env, cfg.vi),
+            neighbours,
         })
     }
 
@@ -334,8 +355,9 @@ impl ScRmax {
         self.log_likelihood
     }
 
-    /// `P(o | s, a) = sum_k lambda_{g(s) k} theta_{k f(s) a o}`, `spread_g` (the largest over
-    /// the site's states), `c_sa` and `b_sa` for every pair.
+    /// `P(o | s, a) = sum_k lambda~_{g(s) k} theta_{k f(s) a o}` with the coupled membership
+    /// of Eq. S, `spread_g` (the largest over the site's states, from the site's own
+    /// `lambda`), `c_sa` and `b_sa` for every pair.
     fn refresh_model(&mut self) {
         let spec = *self.counts.spec();
         let (kk, na, h) = (self.cfg.n_types, spec.n_actions, spec.n_outcomes);
@@ -346,6 +368,13 @@ impl ScRmax {
             self.planner.backup.r_max(),
         );
         self.evidence.iter_mut().for_each(|e| e.spread = 0.0);
+        let coupled = neighbours::coupled_membership(
+            &self.lambda,
+            &self.neighbours,
+            kk,
+            self.cfg.neighbour_coupling,
+            self.cfg.neighbour_sweeps,
+        );
         for s in 0..spec.n_states {
             let (g, f) = (self.sites.site(s), self.sites.frame(s));
             let lam = &self.lambda[g * kk..(g + 1) * kk];
@@ -370,6 +399,13 @@ impl ScRmax {
                     pair += l * t.iter().zip(mix).map(|(t, m)| (t - m).abs()).sum::<f64>();
                 }
                 spread = spread.max(pair);
+            }
+            // The planning law reads the coupled membership; the spread above, the site's own.
+            p.fill(0.0);
+            for (k, &l) in coupled[g * kk..(g + 1) * kk].iter().enumerate() {
+                for (pp, t) in p.iter_mut().zip(law(k)) {
+                    *pp += l * t;
+                }
             }
             let e = &mut self.evidence[g];
             e.spread = e.spread.max(spread);
