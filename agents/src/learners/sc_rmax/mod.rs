@@ -81,6 +81,7 @@ use serde::{Deserialize, Serialize};
 
 mod em;
 mod neighbours;
+mod planning_law;
 mod restart;
 
 /// Which data tell SC-Rmax's types apart (module docs).
@@ -353,76 +354,6 @@ impl ScRmax {
     /// `ln p(D | Theta, pi) = sum_g ln sum_k pi_k exp(sum_{s in g} ll_sk)` after the last E-step.
     pub fn log_likelihood(&self) -> f64 {
         self.log_likelihood
-    }
-
-    /// `P(o | s, a) = sum_k lambda~_{g(s) k} theta_{k f(s) a o}` with the coupled membership
-    /// of Eq. S, `spread_g` (the largest over the site's states, from the site's own
-    /// `lambda`), `c_sa` and `b_sa` for every pair.
-    fn refresh_model(&mut self) {
-        let spec = *self.counts.spec();
-        let (kk, na, h) = (self.cfg.n_types, spec.n_actions, spec.n_outcomes);
-        let per_state = na * h;
-        let rule = self.cfg.exploration.rule(
-            self.cfg.membership_threshold,
-            self.cfg.m,
-            self.planner.backup.r_max(),
-        );
-        self.evidence.iter_mut().for_each(|e| e.spread = 0.0);
-        let coupled = neighbours::coupled_membership(
-            &self.lambda,
-            &self.neighbours,
-            kk,
-            self.cfg.neighbour_coupling,
-            self.cfg.neighbour_sweeps,
-        );
-        for s in 0..spec.n_states {
-            let (g, f) = (self.sites.site(s), self.sites.frame(s));
-            let lam = &self.lambda[g * kk..(g + 1) * kk];
-            let (theta, nf) = (&self.theta, self.sites.n_frames());
-            let law = |k: usize| {
-                let i = (k * nf + f) * per_state;
-                &theta[i..i + per_state]
-            };
-            let p = self.tables.laws_mut(s);
-            p.fill(0.0);
-            for (k, &l) in lam.iter().enumerate() {
-                for (pp, t) in p.iter_mut().zip(law(k)) {
-                    *pp += l * t;
-                }
-            }
-            let mut spread: f64 = 0.0;
-            for a in 0..na {
-                let mix = &p[a * h..(a + 1) * h];
-                let mut pair = 0.0;
-                for (k, &l) in lam.iter().enumerate() {
-                    let t = &law(k)[a * h..(a + 1) * h];
-                    pair += l * t.iter().zip(mix).map(|(t, m)| (t - m).abs()).sum::<f64>();
-                }
-                spread = spread.max(pair);
-            }
-            // The planning law reads the coupled membership; the spread above, the site's own.
-            p.fill(0.0);
-            for (k, &l) in coupled[g * kk..(g + 1) * kk].iter().enumerate() {
-                for (pp, t) in p.iter_mut().zip(law(k)) {
-                    *pp += l * t;
-                }
-            }
-            let e = &mut self.evidence[g];
-            e.spread = e.spread.max(spread);
-        }
-        for s in 0..spec.n_states {
-            let (g, f) = (self.sites.site(s), self.sites.frame(s));
-            let k_map = argmax(&self.lambda[g * kk..(g + 1) * kk]) as usize;
-            let i = self.kfa(k_map, f, 0);
-            self.tables.judge_state(
-                &rule,
-                s,
-                &self.evidence[g],
-                k_map as u32,
-                &self.counts,
-                &self.effective[i..i + na],
-            );
-        }
     }
 }
 
