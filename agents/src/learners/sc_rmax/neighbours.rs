@@ -143,12 +143,19 @@ mod tests {
             .collect()
     }
 
+    /// Two-type memberships of the 3 x 3 grid: every site at `around`, the centre (site 4,
+    /// entries 8 and 9) at `centre`.
+    fn centre_among(around: [f64; 2], centre: [f64; 2]) -> Vec<f64> {
+        let mut lambda: Vec<f64> = (0..9).flat_map(|_| around).collect();
+        lambda[8..10].copy_from_slice(&centre);
+        lambda
+    }
+
     #[test]
     fn a_site_whose_own_data_are_unsure_takes_its_neighbours_type_but_clear_data_win() {
         let neighbours = three_by_three();
         // Eight sites clearly of type 0; the centre's own data mildly favour type 1.
-        let mut lambda: Vec<f64> = (0..9).flat_map(|_| [0.95, 0.05]).collect();
-        lambda[8..10].copy_from_slice(&[0.4, 0.6]);
+        let mut lambda = centre_among([0.95, 0.05], [0.4, 0.6]);
         let coupled = coupled_membership(&lambda, &neighbours, 2, 1.0, 5);
         assert!(coupled[8] > 0.9, "centre {:?}", &coupled[8..10]);
         // The neighbours' agreement sharpens, never flips, the sites that agree.
@@ -166,8 +173,7 @@ mod tests {
     fn an_unvisited_site_between_sites_of_one_type_takes_that_type() {
         let neighbours = three_by_three();
         // The centre has no data: its membership is the prior, even between two types.
-        let mut lambda: Vec<f64> = (0..9).flat_map(|_| [0.02, 0.98]).collect();
-        lambda[8..10].copy_from_slice(&[0.5, 0.5]);
+        let lambda = centre_among([0.02, 0.98], [0.5, 0.5]);
         let coupled = coupled_membership(&lambda, &neighbours, 2, 1.0, 5);
         assert!(coupled[9] > 0.95, "centre {:?}", &coupled[8..10]);
         for row in coupled.chunks(2) {
