@@ -96,7 +96,7 @@ impl Bridge {
     /// the courier thread ([`STARTUP_STEPS`]). On a failure the valves stay vented, and
     /// whatever already runs is stopped.
     pub async fn start_on(
-        mut backend: Backend,
+        backend: Backend,
         cfg: BridgeConfig,
         zenoh: &ZenohArgs,
         drain: Duration,
@@ -126,7 +126,11 @@ impl Bridge {
         let inputs = Arc::new(Inputs::with_latch(EStopLatch::new(cfg.estop_latch_path())));
         let watch = ThreadWatch::new(inputs.clone());
         #[cfg(feature = "virtual")]
-        let probe = backend.take_probe();
+        let (backend, probe) = {
+            let mut backend = backend;
+            let probe = backend.take_probe();
+            (backend, probe)
+        };
         let started = Bridge::start_threads(backend, journal, cfg, zenoh, drain, &watch, mdp).await;
         match started {
             Ok(parts) => Ok(Bridge {
