@@ -155,18 +155,23 @@ pub struct ScRmaxConfig {
 }
 
 impl ScRmaxConfig {
-    /// The same configuration with outcome likelihood `likelihood`. The Gaussian one also
-    /// fits eight seedings per restart: its per-site log-likelihoods grow with every
-    /// continuous sample, so EM's basins are narrow and one seeding is a poor bet (a design
-    /// choice; the gain is not yet measured, `docs/snake_types.md`).
+    /// The same configuration with outcome likelihood `likelihood`. The Gaussian one (the
+    /// snake's continuous relocations) differs in two ways:
+    /// - It fits eight seedings per restart. Its per-site log-likelihoods grow with every
+    ///   continuous sample, so EM's basins are narrow and one seeding is a poor bet (a
+    ///   design choice; the gain is not yet measured, `docs/snake_types.md`).
+    /// - It plans on each site's own membership, without Eq. S. On the snake the coupling
+    ///   cut told K's final type-map ARI on the seeded-23 layout from 0.94 to 0.62 (`sim
+    ///   --bin snake-types`, `docs/snake_types.md`).
     pub fn with_likelihood(self, likelihood: OutcomeLikelihood) -> Self {
-        let restart_tries = match likelihood {
-            OutcomeLikelihood::Categorical => self.restart_tries,
-            OutcomeLikelihood::Gaussian(_) => 8,
+        let (restart_tries, neighbour_coupling) = match likelihood {
+            OutcomeLikelihood::Categorical => (self.restart_tries, self.neighbour_coupling),
+            OutcomeLikelihood::Gaussian(_) => (8, 0.0),
         };
         ScRmaxConfig {
             likelihood,
             restart_tries,
+            neighbour_coupling,
             ..self
         }
     }
