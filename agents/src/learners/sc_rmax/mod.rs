@@ -55,7 +55,8 @@
 //!   contiguous regions, so `lambda~_gk ∝ lambda_gk exp(beta sum_{h ~ g} lambda~_hk)`, by
 //!   mean-field sweeps from `lambda~ = lambda`, over the sites `h` an outcome of `g` leads to,
 //!   and `P(o | s, a) = sum_k lambda~_{g(s) k} theta_{k f(s) a o}`. EM, `conf`, `nov` and
-//!   `spread` read `lambda`, so the neighbours never make a site look identified.
+//!   `spread` read `lambda`, so the neighbours never make a site look identified. The
+//!   Gaussian likelihood (the snake) plans without it ([`ScRmaxConfig::with_likelihood`]).
 //!
 //! Why thresholded (in `rmax-state`), not the soft product `conf_s sum_k lambda_sk [N_ka >= m]`: any doubt `1 - c`
 //! keeps a bonus `(1 - c) R_max / (1 - gamma)`, which with `gamma = 0.95` outweighs the whole
