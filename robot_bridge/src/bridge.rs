@@ -126,11 +126,7 @@ impl Bridge {
         let inputs = Arc::new(Inputs::with_latch(EStopLatch::new(cfg.estop_latch_path())));
         let watch = ThreadWatch::new(inputs.clone());
         #[cfg(feature = "virtual")]
-        let (backend, probe) = {
-            let mut backend = backend;
-            let probe = backend.take_probe();
-            (backend, probe)
-        };
+        let probe = backend.probe().cloned();
         let started = Bridge::start_threads(backend, journal, cfg, zenoh, drain, &watch, mdp).await;
         match started {
             Ok(parts) => Ok(Bridge {

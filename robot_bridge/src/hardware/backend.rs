@@ -36,12 +36,6 @@ impl Backend {
     pub fn probe(&self) -> Option<&Arc<ValveProbe>> {
         self.probe.as_ref()
     }
-
-    /// The probe, kept by the bridge once the hardware has moved to the control thread.
-    #[cfg(feature = "virtual")]
-    pub(crate) fn take_probe(&mut self) -> Option<Arc<ValveProbe>> {
-        self.probe.take()
-    }
 }
 
 /// The virtual robot on the physics of the bridge's sim config (its reality gap applied).

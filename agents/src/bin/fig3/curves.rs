@@ -64,7 +64,10 @@ pub fn draw_svg(
             (
                 k,
                 csv_steps(steps, every)
-                    .map(|s| (s as f64, reward_stats(runs, s).0, reward_stats(runs, s).1))
+                    .map(|s| {
+                        let (m, sd) = reward_stats(runs, s);
+                        (s as f64, m, sd)
+                    })
                     .collect(),
             )
         })

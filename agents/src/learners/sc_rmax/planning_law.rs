@@ -47,18 +47,18 @@ impl ScRmax {
             mix(lam, p);
             let mut spread: f64 = 0.0;
             for a in 0..na {
-                let mix = &p[a * h..(a + 1) * h];
+                let p_a = &p[a * h..(a + 1) * h];
                 let mut pair = 0.0;
                 for (k, &l) in lam.iter().enumerate() {
                     let t = &law(k)[a * h..(a + 1) * h];
-                    pair += l * t.iter().zip(mix).map(|(t, m)| (t - m).abs()).sum::<f64>();
+                    pair += l * t.iter().zip(p_a).map(|(t, m)| (t - m).abs()).sum::<f64>();
                 }
                 spread = spread.max(pair);
             }
             // The planning law reads the coupled membership; the spread above, the site's own.
-            let own = &coupled[g * kk..(g + 1) * kk];
-            if own != lam {
-                mix(own, p);
+            let lam_coupled = &coupled[g * kk..(g + 1) * kk];
+            if lam_coupled != lam {
+                mix(lam_coupled, p);
             }
             let e = &mut self.evidence[g];
             e.spread = e.spread.max(spread);
