@@ -139,7 +139,7 @@ fn the_learner_recovers_the_grid_types_and_its_tables_follow_k() {
         let laws = &grid.true_probs()[s * 20..(s + 1) * 20];
         add_samples(&mut counts, s, laws, 40, &mut rng);
     }
-    let mut l = ScRmaxAuto::new(grid.spec(), ScRmaxAutoConfig::new(46.0)).unwrap();
+    let mut l = ScRmaxAuto::new(grid.spec(), ScRmaxAutoConfig::new(46.0, 3)).unwrap();
     assert_eq!(l.n_types(), 1);
     l.replace_counts(counts).unwrap();
     for _ in 0..100 {
@@ -175,6 +175,72 @@ fn the_learner_recovers_the_grid_types_and_its_tables_follow_k() {
         assert!(l.policy().iter().all(|&a| a < 4));
     }
     assert_eq!(l.n_types(), 1);
+}
+
+#[test]
+fn em_at_the_crps_k_types_thin_data_better_than_the_crps_own_partition() {
+    // The 3-type grid with one sample per pair: too few for the CRP's greedy moves to place
+    // each state, enough for EM at the K they find (module docs of `sc_rmax_auto`). Means
+    // over four draws, since a single draw of so little data is noisy.
+    let grid = GridWorld::new(GridConfig::default()).unwrap();
+    let states = grid.eval_states();
+    let pick = |t: &[u32]| states.iter().map(|&s| t[s]).collect::<Vec<u32>>();
+    let truth = pick(grid.true_types());
+    let (mut crp, mut em) = (0.0, 0.0);
+    for seed in 0..4 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut counts = CountTable::new(*grid.spec().ram.spec());
+        for &s in &states {
+            let laws = &grid.true_probs()[s * 20..(s + 1) * 20];
+            add_samples(&mut counts, s, laws, 4, &mut rng);
+        }
+        let mut l = ScRmaxAuto::new(grid.spec(), ScRmaxAutoConfig::new(46.0, 3)).unwrap();
+        l.replace_counts(counts).unwrap();
+        for _ in 0..300 {
+            l.update();
+        }
+        assert_eq!(l.clustering().n_types(), l.n_types());
+        crp += adjusted_rand_index(&pick(l.clustering().assignment()), &truth) / 4.0;
+        em += adjusted_rand_index(&pick(&l.types()), &truth) / 4.0;
+    }
+    assert!(em > crp + 0.1, "mean ARI: EM {em:.3}, CRP {crp:.3}");
+}
+
+#[test]
+fn on_fixed_data_no_update_of_auto_lowers_the_crps_posterior() {
+    // Every move of an update, the EM proposal of one more type included, is kept only when
+    // it raises ln p(z | n); with the counts fixed, nothing else changes it.
+    let grid = GridWorld::new(GridConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut counts = CountTable::new(*grid.spec().ram.spec());
+    for &s in &grid.eval_states() {
+        let laws = &grid.true_probs()[s * 20..(s + 1) * 20];
+        add_samples(&mut counts, s, laws, 8, &mut rng);
+    }
+    let mut l = ScRmaxAuto::new(grid.spec(), ScRmaxAutoConfig::new(46.0, 3)).unwrap();
+    l.replace_counts(counts.clone()).unwrap();
+    l.update();
+    let mut last = l.clustering().log_posterior();
+    for i in 0..400 {
+        l.update();
+        let now = l.clustering().log_posterior();
+        assert!(now >= last - 1e-6, "update {i}: {last} -> {now}");
+        l.clustering().check(&counts).unwrap();
+        last = now;
+    }
+}
+
+#[test]
+fn auto_refuses_a_crp_prior_that_disagrees_with_its_likelihood() {
+    let grid = GridWorld::new(GridConfig::default()).unwrap();
+    let snake = ScRmaxAutoConfig::new(46.0, 3).with_likelihood(OutcomeLikelihood::snake());
+    let mixed = ScRmaxAutoConfig {
+        crp: CrpConfig::default(),
+        ..snake
+    };
+    let err = ScRmaxAuto::new(grid.spec(), mixed).unwrap_err().to_string();
+    assert!(err.contains("must agree"), "{err}");
+    assert!(ScRmaxAuto::new(grid.spec(), ScRmaxAutoConfig::new(46.0, 3)).is_ok());
 }
 
 #[test]
@@ -345,12 +411,9 @@ proptest! {
             let k = c.n_types();
             for (s, &z) in c.assignment().iter().enumerate() {
                 let has_data = (0..2).any(|a| counts.visits(s, a) > 0.0);
-                if z == UNASSIGNED {
-                    prop_assert_eq!(c.confidence(s), 0.0);
-                } else {
+                if z != UNASSIGNED {
                     prop_assert!((z as usize) < k);
                     prop_assert!(has_data, "state {} without data holds type {}", s, z);
-                    prop_assert!((0.0..=1.0 + 1e-12).contains(&c.confidence(s)));
                 }
             }
             prop_assert!(c.sizes().iter().all(|&n| n > 0));

@@ -1,7 +1,6 @@
 //! SC-Rmax on continuous relocations: one latent type per cell shared by its headings, laws
 //! that depend on the heading, wall contacts out of the type likelihood.
 
-use agents::clustering::CrpConfig;
 use agents::envs::snake::{CellState, SnakeGrid, SnakeTaskConfig};
 use agents::envs::standard_normal;
 use agents::experiment::adjusted_rand_index;
@@ -141,21 +140,13 @@ fn the_crp_learner_finds_the_number_of_terrains_from_relocations_too() {
     let task = SnakeTaskConfig::default();
     let (spec, grid) = (task.spec(), task.grid);
     let (data, terrain) = sample(&spec, grid, 2, 0.5, 2);
-    let OutcomeLikelihood::Gaussian(prior) = OutcomeLikelihood::snake() else {
-        unreachable!("the snake's likelihood is Gaussian")
-    };
-    let base = ScRmaxAutoConfig::new(30.0);
-    let cfg = ScRmaxAutoConfig {
-        crp: CrpConfig {
-            relocation_prior: Some(prior),
-            ..base.crp
-        },
-        ..base
-    };
+    let base = ScRmaxAutoConfig::new(30.0, 1);
+    let cfg = base.with_likelihood(OutcomeLikelihood::snake());
     let mut auto = ScRmaxAuto::new(&spec, cfg).unwrap();
     // A split pass tries each type once, so three splits take three passes and more.
     let ari = learned_ari(&mut auto, 5 * cfg.split_merge_every, grid, &data, &terrain);
     assert_eq!(auto.n_types(), K);
+    assert_eq!(auto.clustering().n_types(), K);
     assert!(ari > 0.95, "ARI {ari}");
     // Scored on outcome counts (all the same outcome here) it cannot tell them apart.
     let mut counts_only = ScRmaxAuto::new(&spec, base).unwrap();

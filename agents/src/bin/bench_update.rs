@@ -124,7 +124,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         time_updates(&big.env, fixed(&big.env, 4)?, big_counts.clone(), args.reps);
     let (bp50, _, _, _) =
         time_updates(&big.env, paper(&big.env, 4)?, big_counts.clone(), args.reps);
-    let auto = ScRmaxAuto::new(&big.env, ScRmaxAutoConfig::new(M))?;
+    let auto = ScRmaxAuto::new(&big.env, ScRmaxAutoConfig::new(M, 7))?;
     let (a50, a90, amax, a_k) = time_updates(&big.env, auto, big_counts, args.reps);
 
     // The snake MDP's state space (8 x 8 cells x 4 headings), and on a 4x and a 16x larger
@@ -139,7 +139,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let counts = arena.sample_counts(20, 5)?;
         let (told, _, _, _) =
             time_updates(&arena.env, fixed(&arena.env, 4)?, counts.clone(), args.reps);
-        let auto = ScRmaxAuto::new(&arena.env, ScRmaxAutoConfig::new(M))?;
+        let auto = ScRmaxAuto::new(&arena.env, ScRmaxAutoConfig::new(M, 7))?;
         let (learned, _, _, _) = time_updates(&arena.env, auto, counts, args.reps);
         let n = arena.env.ram.spec().n_states;
         println!("{name} ({n} states): update median {told:.3} ms, auto {learned:.3} ms");
@@ -167,7 +167,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "s2048_auto_n_types": a_k,
         "snake_arenas": arenas,
         "reps": args.reps,
-        "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition, model-bonus exploration unless named rmax_state; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state; s2048_auto: ScRmaxAuto::update (CRP reassignment of the changed state, a full sweep every 20 updates, split/merge every 100, refresh, the same planning) on the same counts, K learned",
+        "what": "median wall time of ScRmax::update (one damped EM sweep + refresh + warm-started Gauss-Seidel value iteration, tol 1e-6) after one new transition, model-bonus exploration unless named rmax_state; grid16: 256 states x 4 actions x 5 outcomes, K=3; s2048: 2048 states x 9 actions x 27 outcomes, K=4, 20 samples per state; s2048_auto: ScRmaxAuto::update (CRP reassignment of the changed site, a full sweep every 20 updates, split/merge and an EM proposal of K + 1 every 100, then the SC-Rmax update at the CRP's K) on the same counts, K learned",
     });
     println!("grid16 update: median {g50:.3} ms  p90 {g90:.3} ms  max {gmax:.3} ms");
     println!(

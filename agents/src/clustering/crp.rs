@@ -24,10 +24,8 @@
 //!   with the sign reversed) is positive. Greedy single-state moves alone cannot split a
 //!   type whose members all fit it "on average"; this is the move that discovers a new type.
 //!
-//! Every state also gets a confidence `conf_s`: the likelihood-only posterior (uniform over the
-//! options, no CRP weight) of the type it was assigned to, against every other type and a new one.
-//! Like SC-Rmax's, it ignores the prior so that a big type cannot make a state with little
-//! data look identified.
+//! The clustering names `K` and a partition; what a state's type is and how sure of it the
+//! learner is comes from SC-Rmax's EM at that `K` ([`crate::learners::ScRmaxAuto`]).
 
 use super::dirichlet_multinomial::ln_gamma;
 use super::farthest_first::state_total;
@@ -76,10 +74,6 @@ pub struct CrpClustering {
     pub(super) assignment: Vec<u32>,
     /// One pool per type, in order of birth.
     pub(super) pools: Vec<Pool>,
-    /// `conf_s` from the state's last reassignment.
-    pub(super) confidence: Vec<f64>,
-    /// `nov_s` from the state's last reassignment: the likelihood-only posterior of a new type.
-    pub(super) novelty: Vec<f64>,
 }
 
 impl CrpClustering {
@@ -90,8 +84,6 @@ impl CrpClustering {
             spec,
             assignment: vec![UNASSIGNED; spec.n_states],
             pools: Vec::new(),
-            confidence: vec![0.0; spec.n_states],
-            novelty: vec![1.0; spec.n_states],
         }
     }
 
@@ -113,50 +105,6 @@ impl CrpClustering {
     /// States per type.
     pub fn sizes(&self) -> Vec<usize> {
         self.pools.iter().map(|p| p.size).collect()
-    }
-
-    /// The membership confidence of `s` (0 for a state without data).
-    pub fn confidence(&self, s: usize) -> f64 {
-        self.confidence[s]
-    }
-
-    /// The likelihood-only posterior that `s` has a type none of the others has (the "new
-    /// type" option of its last reassignment; 1 for a state without data).
-    pub fn novelty(&self, s: usize) -> f64 {
-        self.novelty[s]
-    }
-
-    /// `N_ka`, the pooled visits of type `k` and action `a`.
-    pub fn type_visits(&self, k: usize, a: usize) -> f64 {
-        self.pools[k].visits[a]
-    }
-
-    /// The posterior-mean law of type `k`, action `a`: `(beta + N_kao) / (H beta + N_ka)`.
-    pub fn type_law(&self, k: usize, a: usize, out: &mut [f64]) {
-        let h = self.spec.n_outcomes;
-        let beta = self.cfg.prior_strength;
-        let pool = &self.pools[k];
-        let z = h as f64 * beta + pool.visits[a];
-        for (o, p) in out.iter_mut().enumerate() {
-            *p = (beta + pool.counts[a * h + o]) / z;
-        }
-    }
-
-    /// The CRP prior predictive of a state without data: `sum_k n_k / (N + alpha) T_k(a)`
-    /// plus `alpha / (N + alpha)` times the uniform law of a new type.
-    pub fn prior_law(&self, a: usize, out: &mut [f64]) {
-        let h = self.spec.n_outcomes;
-        let alpha = self.cfg.concentration;
-        let n: usize = self.pools.iter().map(|p| p.size).sum();
-        let z = n as f64 + alpha;
-        out.fill(alpha / z / h as f64);
-        let mut law = vec![0.0; h];
-        for (k, pool) in self.pools.iter().enumerate() {
-            self.type_law(k, a, &mut law);
-            for (o, l) in out.iter_mut().zip(&law) {
-                *o += pool.size as f64 / z * l;
-            }
-        }
     }
 
     /// Re-pools every type's counts and displacement moments from `counts` under the
@@ -193,13 +141,40 @@ impl CrpClustering {
         for s in gone {
             let k = self.assignment[s] as usize;
             self.assignment[s] = UNASSIGNED;
-            self.confidence[s] = 0.0;
-            self.novelty[s] = 1.0;
             self.pools[k].size -= 1;
             if self.pools[k].size == 0 {
                 self.remove_type(k);
             }
         }
+    }
+
+    /// Takes `partition` (a type per state, `UNASSIGNED` for none) as the assignment of the
+    /// states with data in `counts`, and pools the types from them; a type left without a
+    /// state is deleted and the types above it shift down. How a proposal from another fit
+    /// of the same data ([`crate::learners::ScRmaxAuto`]) is scored with
+    /// [`Self::log_posterior`].
+    pub fn adopt(&mut self, counts: &CountTable, partition: &[u32]) {
+        let kk = partition
+            .iter()
+            .filter(|&&z| z != UNASSIGNED)
+            .map(|&z| z as usize + 1)
+            .max()
+            .unwrap_or(0);
+        self.pools = vec![Pool::empty(&self.spec); kk];
+        for (s, &z) in partition.iter().enumerate().take(self.spec.n_states) {
+            self.assignment[s] = if z == UNASSIGNED || state_total(counts, s) == 0.0 {
+                UNASSIGNED
+            } else {
+                self.pools[z as usize].size += 1;
+                z
+            };
+        }
+        for k in (0..kk).rev() {
+            if self.pools[k].size == 0 {
+                self.remove_type(k);
+            }
+        }
+        self.repool(counts);
     }
 
     /// Greedy reassignment of each of `states`, in order; returns how many changed type.
@@ -233,8 +208,6 @@ impl CrpClustering {
         }
         self.assignment[s] = UNASSIGNED;
         if x.is_empty() {
-            self.confidence[s] = 0.0;
-            self.novelty[s] = 1.0;
             return before != UNASSIGNED;
         }
         // Options 0..K are the existing types, K a new one.
@@ -259,10 +232,6 @@ impl CrpClustering {
                 best = j;
             }
         }
-        let max = likelihood.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        let z: f64 = likelihood.iter().map(|l| (l - max).exp()).sum();
-        self.confidence[s] = (likelihood[best] - max).exp() / z;
-        self.novelty[s] = (likelihood[kk] - max).exp() / z;
         if best == kk {
             self.pools.push(fresh);
         }

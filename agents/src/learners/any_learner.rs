@@ -5,7 +5,6 @@
 //! or learning it ([`LearnerKind::ScRmaxAuto`]). A `--clusters auto|K` option parses into
 //! [`Clusters`], and [`Clusters::sc_rmax`] turns it into the kind and parameters to build.
 
-use crate::clustering::CrpConfig;
 use crate::learners::RamRmax;
 use crate::learners::Rmax;
 use crate::learners::{Exploration, ExplorationMode, Learner, TypeEvidence, UpdateStats};
@@ -157,24 +156,7 @@ impl AnyLearner {
         Ok(match kind {
             LearnerKind::Rmax => AnyLearner::Rmax(Rmax::new(env, p.m, p.vi)),
             LearnerKind::ScRmax => {
-                let defaults = ScRmaxConfig::new(p.n_types, p.m, p.seed);
-                let cfg = ScRmaxConfig {
-                    vi: p.vi,
-                    exploration: Exploration::new(p.exploration),
-                    // The paper's version seeds restarts on every visited state.
-                    restart_min_samples: match p.exploration {
-                        ExplorationMode::RmaxState => 0.0,
-                        ExplorationMode::ModelBonus => defaults.restart_min_samples,
-                    },
-                    // ... and plans on each site's own membership.
-                    neighbour_coupling: match p.exploration {
-                        ExplorationMode::RmaxState => 0.0,
-                        ExplorationMode::ModelBonus => defaults.neighbour_coupling,
-                    },
-                    ..defaults
-                }
-                .with_likelihood(p.likelihood);
-                AnyLearner::ScRmax(Box::new(ScRmax::new(env, cfg)?))
+                AnyLearner::ScRmax(Box::new(ScRmax::new(env, sc_rmax_config(p, p.n_types))?))
             }
             LearnerKind::Oracle => {
                 let types = true_types.ok_or_else(|| {
@@ -183,19 +165,12 @@ impl AnyLearner {
                 AnyLearner::Oracle(RamRmax::new(env, types.to_vec(), p.m, p.vi)?)
             }
             LearnerKind::ScRmaxAuto => {
-                let defaults = ScRmaxAutoConfig::new(p.m);
+                let defaults = ScRmaxAutoConfig::new(p.m, p.seed);
                 let cfg = ScRmaxAutoConfig {
-                    vi: p.vi,
-                    exploration: Exploration::new(p.exploration),
-                    crp: CrpConfig {
-                        relocation_prior: match p.likelihood {
-                            OutcomeLikelihood::Categorical => None,
-                            OutcomeLikelihood::Gaussian(prior) => Some(prior),
-                        },
-                        ..defaults.crp
-                    },
+                    types: sc_rmax_config(p, 1),
                     ..defaults
-                };
+                }
+                .with_likelihood(p.likelihood);
                 AnyLearner::ScRmaxAuto(Box::new(ScRmaxAuto::new(env, cfg)?))
             }
         })
@@ -218,6 +193,27 @@ impl AnyLearner {
             AnyLearner::ScRmaxAuto(l) => l.as_mut(),
         }
     }
+}
+
+/// SC-Rmax's configuration for `n_types` types from `p`, as told `K` and `auto` both use it.
+fn sc_rmax_config(p: &LearnerParams, n_types: usize) -> ScRmaxConfig {
+    let defaults = ScRmaxConfig::new(n_types, p.m, p.seed);
+    ScRmaxConfig {
+        vi: p.vi,
+        exploration: Exploration::new(p.exploration),
+        // The paper's version seeds restarts on every visited state.
+        restart_min_samples: match p.exploration {
+            ExplorationMode::RmaxState => 0.0,
+            ExplorationMode::ModelBonus => defaults.restart_min_samples,
+        },
+        // ... and plans on each site's own membership.
+        neighbour_coupling: match p.exploration {
+            ExplorationMode::RmaxState => 0.0,
+            ExplorationMode::ModelBonus => defaults.neighbour_coupling,
+        },
+        ..defaults
+    }
+    .with_likelihood(p.likelihood)
 }
 
 impl Learner for AnyLearner {

@@ -1,56 +1,54 @@
-//! SC-Rmax with the number of types learned: Rmax over a relocation action model whose state
-//! types come from the CRP mixture of [`crate::clustering::CrpClustering`] (the paper's future work, "parameter-less
-//! state clustering"). Types are born when a state's data fits no existing type and die when
-//! their last state leaves.
+//! SC-Rmax with the number of types learned: the CRP mixture of
+//! [`crate::clustering::CrpClustering`] (the paper's future work, "parameter-less state
+//! clustering") chooses `K`, and SC-Rmax's EM ([`crate::learners::ScRmax`]) fits the types at
+//! that `K` and plans. Types are born when a site's data fits no existing type and die when
+//! their last site leaves.
+//!
+//! ## Why two fits
+//! The CRP's greedy MAP moves on the collapsed posterior are a good judge of how many types
+//! the data hold (a split or a merge is kept only when it raises `ln p(z | n)`), and a poor
+//! judge of which site has which when each has a handful of samples. With one sample per
+//! pair on the paper's grid, its partition scores a mean ARI of 0.18 against the truth over
+//! four draws, and EM at the same `K` 0.33 (the test
+//! `em_at_the_crps_k_types_thin_data_better_than_the_crps_own_partition`). So the CRP
+//! judges `K`, and EM, with its damped online sweeps, restarts and the neighbour coupling,
+//! gives the memberships, the laws and the plan: with `K` right, `auto` is told `K`. EM
+//! also proposes partitions with one more type for the CRP to judge (step 3).
 //!
 //! ## Sites
 //! The clustering's items are the sites of the environment ([`crate::model::Sites`]: a
 //! state on the grid, a cell on the snake), read from the counts folded per site and per
-//! (frame, action) ([`CountTable::fold_sites`]); a state plans with its site's type's law in
-//! its frame. On the snake the types are told apart by the displacement moments under the
-//! Normal-Inverse-Wishart prior (`CrpConfig::relocation_prior`), in place of the
-//! Dirichlet-multinomial; the pooled counts remain the planning law. Below, "state" reads
-//! "site" for everything the clustering does.
+//! (frame, action) ([`CountTable::fold_sites`]). On the snake the CRP tells the types apart
+//! by the displacement moments under the Normal-Inverse-Wishart prior
+//! (`CrpConfig::relocation_prior`), the same prior as SC-Rmax's Gaussian likelihood.
 //!
 //! ## Each update
-//! 1. Re-pool every type from the counts under the current assignment (`O(S A H)`).
-//! 2. Reassign the states whose counts changed since the last update (greedy MAP move).
-//! 3. Every `split_merge_every` updates: merge pass, then split pass.
-//! 4. Every `full_sweep_every` updates, and after any merge or split: reassign every state
-//!    (this also refreshes every state's confidence against the types as they are now).
-//! 5. Rebuild `P(o | s, a)` and the known-ness from the clustering as it is now, and re-plan.
-//!
-//! Step 5 rebuilds both tables from scratch, so nothing sized or indexed by `K` survives an
-//! update: a type that was born, merged or deleted is never read through a stale index.
-//!
-//! ## Model and known-ness
-//! - A state with type `k`: `P(o | s, a) = (beta + N_kao) / (H beta + N_ka)` (the type's
-//!   posterior mean). A state without data: the CRP prior predictive mixture.
-//! - `c_sa = [s identified] [N_{z_s a} >= m]`: the state's type is identified and that
-//!   type's action model has `m` samples, the same `m` as Rmax and SC-Rmax. A state alone in
-//!   its type is known exactly when Rmax would know it. Identified, as in SC-Rmax, follows
-//!   [`crate::learners::Exploration`]: in `rmax-state` the likelihood-only posterior of the
-//!   state's type against every other type and a new one is at least `tau`; in
-//!   `model-bonus` (the default) a new type is improbable (`nov_s`, its share of that
-//!   posterior) and the state's type has at least `tau` of what is left, `conf_s / (1 - nov_s)`.
-//!   The CRP merges types that agree, so there is no predictive spread to weigh: a state is
-//!   held to its type's posterior.
-
+//! 1. Re-pool every CRP type from the counts under the current assignment (`O(S A H)`).
+//! 2. Reassign the sites whose counts changed since the last update (greedy MAP move).
+//! 3. Every `split_merge_every` updates: merge pass, split pass, then an EM proposal of one
+//!    type more: SC-Rmax fitted afresh at `K + 1` (as a restart fits), its partition kept
+//!    when the CRP's posterior `ln p(z | n)` scores it higher than the CRP's own. The
+//!    posterior stays the judge of `K`; EM only proposes, and it finds a new type from a
+//!    global refit where the split move can only halve one type.
+//! 4. Every `full_sweep_every` updates, and after any merge or split: reassign every site.
+//! 5. When the CRP's `K` differs from the fit's, refit SC-Rmax at the new `K` from the CRP's
+//!    partition ([`ScRmax::refit_from_partition`]).
+//! 6. SC-Rmax's own update: a damped EM sweep, its restart test, the model and the plan.
 //!
 //! ## Hyperparameters (defaults chosen on principle, not tuned; `fig3 --k-sweep` measures them)
 //! - `alpha = 1`, `beta = 0.5`: see [`CrpConfig`]. Both enter a decision as a constant against
-//!   log-likelihood ratios that grow with the samples of a state, so they govern only states
-//!   with a handful of samples, and those are not known until their type is identified anyway.
-//! - `tau = 0.95` on the posterior of the state's own type (SC-Rmax thresholds an entropy
-//!   instead, whose meaning changes with `K`; a probability does not).
-//! - Full sweep every 20 updates: confidences of states whose data did not change go stale
+//!   log-likelihood ratios that grow with the samples of a site, so they govern only sites
+//!   with a handful of samples.
+//! - SC-Rmax's: those of told `K` ([`ScRmaxConfig::new`]), the same `m`, `tau`, restarts and
+//!   exploration, so that `auto` and told `K` differ only in where `K` comes from.
+//! - Full sweep every 20 updates: assignments of sites whose data did not change go stale
 //!   only by how much their types moved in 20 samples; the sweep costs `O(S K (A + nnz))`
 //!   log-Gamma calls, about a planning update on the 2048-state space.
-//! - Split/merge every 100 updates: SC-Rmax's restart period, so both learners get the same
-//!   chance to leave a local optimum.
+//! - Split/merge every 100 updates: SC-Rmax's restart period, so both get the same chance
+//!   to leave a local optimum.
 
-use crate::clustering::{CrpClustering, CrpConfig, UNASSIGNED};
-use crate::learners::{Exploration, ExplorationMode, Learner, PlanningTables};
+use crate::clustering::{CrpClustering, CrpConfig};
+use crate::learners::{Learner, OutcomeLikelihood, ScRmax, ScRmaxConfig};
 use crate::learners::{TypeEvidence, UpdateStats};
 use crate::model::CountTable;
 use crate::model::EnvSpec;
@@ -58,40 +56,48 @@ use crate::model::RamError;
 use crate::model::Sites;
 use crate::model::Transition;
 use crate::planning::Planner;
-use crate::planning::ValueIteration;
 use serde::{Deserialize, Serialize};
 
 /// Hyperparameters of SC-Rmax with learned `K`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ScRmaxAutoConfig {
-    /// Known-ness threshold on pooled type-action counts.
-    pub m: f64,
-    /// The CRP mixture's `alpha` and `beta`.
+    /// SC-Rmax's, for the fit at the CRP's `K`; `n_types` is the `K` before any data (1).
+    pub types: ScRmaxConfig,
+    /// The CRP mixture's `alpha`, `beta` and relocation prior.
     pub crp: CrpConfig,
-    /// Membership threshold `tau` on `conf_s`.
-    pub membership_threshold: f64,
-    /// Reassign every state every this many updates (the others reassign changed states only).
+    /// Reassign every site every this many updates (the others reassign changed sites only).
     pub full_sweep_every: usize,
     /// Try merges and splits every this many updates.
     pub split_merge_every: usize,
-    /// How unknown pairs are valued, and when a state's type is identified.
-    pub exploration: Exploration,
-    /// Planning stopping rule.
-    pub vi: ValueIteration,
 }
 
 impl ScRmaxAutoConfig {
-    /// Defaults for threshold `m`: the CRP defaults of [`CrpConfig`], `tau = 0.95`, a full
-    /// sweep every 20 updates and a split/merge test every 100 (SC-Rmax's restart period).
-    pub fn new(m: f64) -> Self {
+    /// Defaults for threshold `m` and seed `seed`: told K's SC-Rmax defaults
+    /// ([`ScRmaxConfig::new`]), the CRP defaults of [`CrpConfig`], a full sweep every 20
+    /// updates and a split/merge test every 100 (SC-Rmax's restart period).
+    pub fn new(m: f64, seed: u64) -> Self {
         ScRmaxAutoConfig {
-            m,
+            types: ScRmaxConfig::new(1, m, seed),
             crp: CrpConfig::default(),
-            membership_threshold: 0.95,
             full_sweep_every: 20,
             split_merge_every: 100,
-            exploration: Exploration::default(),
-            vi: ValueIteration::default(),
+        }
+    }
+
+    /// The same configuration with outcome likelihood `likelihood`, for both fits: SC-Rmax's
+    /// ([`ScRmaxConfig::with_likelihood`]) and the CRP's relocation prior.
+    pub fn with_likelihood(self, likelihood: OutcomeLikelihood) -> Self {
+        let relocation_prior = match likelihood {
+            OutcomeLikelihood::Categorical => None,
+            OutcomeLikelihood::Gaussian(prior) => Some(prior),
+        };
+        ScRmaxAutoConfig {
+            types: self.types.with_likelihood(likelihood),
+            crp: CrpConfig {
+                relocation_prior,
+                ..self.crp
+            },
+            ..self
         }
     }
 }
@@ -100,50 +106,54 @@ impl ScRmaxAutoConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScRmaxAuto {
     cfg: ScRmaxAutoConfig,
-    counts: CountTable,
     /// Which states share a type, and their frames.
     sites: Sites,
-    /// The clustering of the sites.
+    /// The clustering of the sites: it chooses `K`.
     clustering: CrpClustering,
     /// Sites whose counts changed since the last update.
     changed: Vec<bool>,
-    /// `P(o | s, a)`, `c_sa`, `b_sa` and the held identifications.
-    tables: PlanningTables,
+    /// SC-Rmax at the clustering's `K`: it holds the counts, fits the types and plans.
+    fit: ScRmax,
     updates: usize,
-    planner: Planner,
 }
 
 impl ScRmaxAuto {
-    /// A fresh learner: no types until the first data.
+    /// A fresh learner: one type until the first data.
     pub fn new(env: &EnvSpec, cfg: ScRmaxAutoConfig) -> Result<Self, RamError> {
-        cfg.exploration.validate().map_err(RamError::InvalidModel)?;
         let valid = cfg.crp.concentration > 0.0
             && cfg.crp.prior_strength > 0.0
-            && cfg.m.is_finite()
-            && (0.0..=1.0).contains(&cfg.membership_threshold)
             && cfg.full_sweep_every > 0
             && cfg.split_merge_every > 0;
         if !valid {
             return Err(RamError::InvalidModel(format!(
-                "SC-Rmax (auto K) needs alpha > 0, beta > 0, a finite m, 0 <= tau <= 1 and positive periods (got {cfg:?})"
+                "SC-Rmax (auto K) needs alpha > 0, beta > 0 and positive periods (got {cfg:?})"
             )));
+        }
+        let agree = match (&cfg.types.likelihood, &cfg.crp.relocation_prior) {
+            (OutcomeLikelihood::Categorical, None) => true,
+            (OutcomeLikelihood::Gaussian(a), Some(b)) => a == b,
+            _ => false,
+        };
+        if !agree {
+            return Err(RamError::InvalidModel(
+                "SC-Rmax (auto K): the CRP's relocation prior and SC-Rmax's likelihood must \
+                 agree (set both with ScRmaxAutoConfig::with_likelihood)"
+                    .into(),
+            ));
         }
         if let Some(prior) = &cfg.crp.relocation_prior {
             prior.validate().map_err(RamError::InvalidModel)?;
         }
-        let spec = *env.ram.spec();
+        let fit = ScRmax::new(env, cfg.types)?;
         let sites = env.sites.clone();
-        let counts = CountTable::new(spec);
-        let site_spec = *counts.fold_sites(&sites)?.spec();
+        let site_spec = *fit.counts().fold_sites(&sites)?.spec();
         Ok(ScRmaxAuto {
             cfg,
-            counts,
             clustering: CrpClustering::new(site_spec, cfg.crp),
             changed: vec![false; sites.n_sites()],
             sites,
-            tables: PlanningTables::new(spec),
+            fit,
             updates: 0,
-            planner: Planner::new(env, cfg.vi),
         })
     }
 
@@ -152,19 +162,20 @@ impl ScRmaxAuto {
         &self.cfg
     }
 
-    /// The clustering behind the model.
+    /// The clustering that chooses `K`.
     pub fn clustering(&self) -> &CrpClustering {
         &self.clustering
     }
 
-    /// Steps 1-4 of the module docs; returns the number of reassignment passes run.
+    /// Steps 1-4 of the module docs; returns the reassignment passes and EM sweeps run.
     fn recluster(&mut self) -> usize {
         let folded;
         let counts = if self.sites.is_per_state() {
-            &self.counts
+            self.fit.counts()
         } else {
             folded = self
-                .counts
+                .fit
+                .counts()
                 .fold_sites(&self.sites)
                 .expect("the sites were built for these counts");
             &folded
@@ -175,81 +186,27 @@ impl ScRmaxAuto {
             .collect();
         self.changed.fill(false);
         self.clustering.sweep(counts, &changed);
-        let mut passes = 1;
+        let mut sweeps = 1;
+        let mut grown = None;
         let mut full = self.updates.is_multiple_of(self.cfg.full_sweep_every);
         if self.updates.is_multiple_of(self.cfg.split_merge_every) {
             let moves = self.clustering.merge_pass() + self.clustering.split_pass(counts);
-            full |= moves > 0;
+            let (proposal, em) = propose_one_more_type(&self.clustering, &self.fit, counts);
+            sweeps += em;
+            full |= moves > 0 || proposal.is_some();
+            if let Some((clustering, fit)) = proposal {
+                self.clustering = clustering;
+                grown = fit;
+            }
         }
         if full {
             self.clustering.full_sweep(counts);
-            passes += 1;
+            sweeps += 1;
         }
-        passes
-    }
-
-    /// Step 5: `P(o | s, a)`, `c_sa` and `b_sa` for every pair, from the clustering as it
-    /// is now: state `s` reads its site's type in its frame, columns `f(s) A + a`.
-    fn refresh_model(&mut self) {
-        let spec = *self.counts.spec();
-        let (na, h) = (spec.n_actions, spec.n_outcomes);
-        // Per (frame, action): `F A` columns of the site clustering.
-        let fa = self.sites.n_frames() * na;
-        let mut prior = vec![0.0; fa * h];
-        for (a, row) in prior.chunks_mut(h).enumerate() {
-            self.clustering.prior_law(a, row);
+        if let Some(fit) = grown {
+            self.fit = fit;
         }
-        let mut laws = vec![0.0; self.clustering.n_types() * fa * h];
-        for (ka, row) in laws.chunks_mut(h).enumerate() {
-            self.clustering.type_law(ka / fa, ka % fa, row);
-        }
-        let rule = self.cfg.exploration.rule(
-            self.cfg.membership_threshold,
-            self.cfg.m,
-            self.planner.backup.r_max(),
-        );
-        let mut type_visits = vec![0.0; na];
-        for s in 0..spec.n_states {
-            let (g, f) = (self.sites.site(s), self.sites.frame(s));
-            let z = self.clustering.assignment()[g];
-            let p = self.tables.laws_mut(s);
-            let evidence = if z == UNASSIGNED {
-                p.copy_from_slice(&prior[f * na * h..(f + 1) * na * h]);
-                type_visits.fill(0.0);
-                TypeEvidence {
-                    confidence: 0.0,
-                    novelty: 1.0,
-                    spread: f64::INFINITY,
-                }
-            } else {
-                let k = z as usize;
-                let i = (k * fa + f * na) * h;
-                p.copy_from_slice(&laws[i..i + na * h]);
-                for (a, v) in type_visits.iter_mut().enumerate() {
-                    *v = self.clustering.type_visits(k, f * na + a);
-                }
-                self.evidence(g)
-            };
-            self.tables
-                .judge_state(&rule, s, &evidence, z, &self.counts, &type_visits);
-        }
-    }
-
-    /// What the learner knows about site `g`'s type (module docs): in `rmax-state` the
-    /// confidence is the posterior of its type against every option, in `model-bonus`
-    /// against the existing types.
-    fn evidence(&self, g: usize) -> TypeEvidence {
-        let (conf, novelty) = (self.clustering.confidence(g), self.clustering.novelty(g));
-        let confidence = match self.cfg.exploration.mode {
-            ExplorationMode::RmaxState => conf,
-            ExplorationMode::ModelBonus if novelty < 1.0 => (conf / (1.0 - novelty)).min(1.0),
-            ExplorationMode::ModelBonus => 0.0,
-        };
-        TypeEvidence {
-            confidence,
-            novelty,
-            spread: f64::INFINITY,
-        }
+        sweeps
     }
 
     fn mark_changed(&mut self, counts: &CountTable) {
@@ -268,68 +225,90 @@ impl Learner for ScRmaxAuto {
     }
 
     fn observe(&mut self, t: &Transition, weight: f64) -> Result<(), RamError> {
-        self.counts.observe(t, weight)?;
+        self.fit.observe(t, weight)?;
         self.changed[self.sites.site(t.state as usize)] = true;
         Ok(())
     }
 
     fn observe_counts(&mut self, counts: &CountTable, weight: f64) -> Result<(), RamError> {
-        self.counts.add_weighted(counts, weight)?;
+        self.fit.observe_counts(counts, weight)?;
         self.mark_changed(counts);
         Ok(())
     }
 
     fn replace_counts(&mut self, counts: CountTable) -> Result<(), RamError> {
-        self.counts.spec().check_same(counts.spec())?;
-        self.counts = counts;
+        self.fit.replace_counts(counts)?;
         self.changed.fill(true);
         Ok(())
     }
 
     fn counts(&self) -> &CountTable {
-        &self.counts
+        self.fit.counts()
     }
 
+    /// Steps 1-6 of the module docs.
     fn update(&mut self) -> UpdateStats {
         self.updates += 1;
-        let em_sweeps = self.recluster();
-        self.refresh_model();
-        let plan = self.tables.replan(&self.cfg.exploration, &mut self.planner);
-        UpdateStats::after(em_sweeps, plan)
+        let mut sweeps = self.recluster();
+        let k = self.clustering.n_types().max(1);
+        if k != self.fit.n_types() {
+            sweeps += self
+                .fit
+                .refit_from_partition(self.clustering.assignment(), k);
+        }
+        let mut stats = self.fit.update();
+        stats.em_sweeps += sweeps;
+        stats
     }
 
     fn planner(&self) -> &Planner {
-        &self.planner
+        self.fit.planner()
     }
 
     fn known_pairs(&self) -> &[f64] {
-        self.tables.known()
+        self.fit.known_pairs()
     }
 
-    /// A state without data gets the largest type (the CRP's most likely table for it), or 0
-    /// before any data.
     fn types(&self) -> Vec<u32> {
-        let sizes = self.clustering.sizes();
-        let largest = (0..sizes.len()).fold(0, |b, k| if sizes[k] > sizes[b] { k } else { b });
-        let assignment = self.clustering.assignment();
-        (0..self.counts.spec().n_states)
-            .map(|s| match assignment[self.sites.site(s)] {
-                UNASSIGNED => largest as u32,
-                z => z,
-            })
-            .collect()
+        self.fit.types()
     }
 
-    /// `K`, or 1 before any data (every state then shares the prior).
+    /// `K`: the fit's, which follows the CRP's (1 before any data).
     fn n_types(&self) -> usize {
-        self.clustering.n_types().max(1)
+        self.fit.n_types()
     }
 
     fn outcome_probs(&self, s: usize, a: usize, out: &mut [f64]) {
-        self.tables.outcome_probs(s, a, out)
+        self.fit.outcome_probs(s, a, out)
     }
 
     fn type_evidence(&self, s: usize) -> Option<TypeEvidence> {
-        Some(self.evidence(self.sites.site(s)))
+        self.fit.type_evidence(s)
     }
+}
+
+/// Step 3's EM proposal: SC-Rmax fitted afresh at one type more than the CRP has
+/// ([`ScRmax::fresh_fit_at`]), its partition of the sites scored by the CRP's posterior
+/// `ln p(z | n)`. When it scores higher than the CRP's own partition, the clustering that
+/// adopts it, with the fit when the adopted partition kept every type; and the EM sweeps
+/// spent. `counts` are the counts folded per site.
+fn propose_one_more_type(
+    clustering: &CrpClustering,
+    fit: &ScRmax,
+    counts: &CountTable,
+) -> (Option<(CrpClustering, Option<ScRmax>)>, usize) {
+    let k = clustering.n_types();
+    if k == 0 {
+        return (None, 0);
+    }
+    let (Some(bigger), sweeps) = fit.fresh_fit_at(k + 1) else {
+        return (None, 0);
+    };
+    let mut trial = clustering.clone();
+    trial.adopt(counts, &bigger.site_types());
+    if trial.log_posterior() <= clustering.log_posterior() + 1e-9 {
+        return (None, sweeps);
+    }
+    let whole = trial.n_types() == bigger.n_types();
+    (Some((trial, whole.then_some(bigger))), sweeps)
 }

@@ -334,6 +334,12 @@ impl ScRmax {
         &self.lambda[g * self.cfg.n_types..(g + 1) * self.cfg.n_types]
     }
 
+    /// The most likely type of every site, `argmax_k lambda_gk` (a site without data: the
+    /// largest `pi_k`).
+    pub fn site_types(&self) -> Vec<u32> {
+        self.lambda.chunks(self.cfg.n_types).map(argmax).collect()
+    }
+
     /// The membership confidence `conf_g = 1 - H(l_g) / ln K` of state `s`'s site.
     pub fn confidence(&self, s: usize) -> f64 {
         self.evidence[self.sites.site(s)].confidence
@@ -410,12 +416,9 @@ impl Learner for ScRmax {
     }
 
     fn types(&self) -> Vec<u32> {
-        let kk = self.cfg.n_types;
+        let site_types = self.site_types();
         (0..self.counts.spec().n_states)
-            .map(|s| {
-                let g = self.sites.site(s);
-                argmax(&self.lambda[g * kk..(g + 1) * kk])
-            })
+            .map(|s| site_types[self.sites.site(s)])
             .collect()
     }
 
