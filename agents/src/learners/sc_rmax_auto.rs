@@ -141,9 +141,7 @@ impl ScRmaxAuto {
                     .into(),
             ));
         }
-        if let Some(prior) = &cfg.crp.relocation_prior {
-            prior.validate().map_err(RamError::InvalidModel)?;
-        }
+        // SC-Rmax validates the prior the two share.
         let fit = ScRmax::new(env, cfg.types)?;
         let sites = env.sites.clone();
         let site_spec = *fit.counts().fold_sites(&sites)?.spec();

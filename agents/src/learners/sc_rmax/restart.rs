@@ -65,13 +65,13 @@ impl ScRmax {
     /// With `restart_tries > 1` it also fits that many less one k-means++ seedings, drawn
     /// from a stream of `(seed, updates)`, and adopts the best of all.
     pub fn restart(&mut self) -> usize {
-        let (best, used) = self.fresh_fit();
+        let (Some(mut fresh), used) = self.fresh_fit() else {
+            return 0;
+        };
         self.e_step();
-        if let Some(mut fresh) = best {
-            if fresh.log_likelihood > self.log_likelihood + 1e-6 {
-                fresh.relabel_like(&self.theta);
-                *self = fresh;
-            }
+        if fresh.log_likelihood > self.log_likelihood + 1e-6 {
+            fresh.relabel_like(&self.theta);
+            *self = fresh;
         }
         used
     }
