@@ -11,6 +11,8 @@
 //!   `separability` benchmark).
 //! - [`type_map`] (feature `cli`): SC-Rmax learning the terrain map on the physics MDP (the
 //!   `snake-types` benchmark).
+//! - [`reference`] (feature `cli`): the physics MDP's `P(o | s, a)` estimated by sampling,
+//!   and learners scored against it (the `snake-fig` benchmark).
 //! - [`mdp`]: the snake MDP stepped by physics ([`mdp::SnakeMdp`]; [`mdp::MultiSnakeMdp`] for
 //!   many snakes in one world). Its geometry, task and gait are `agents::envs::snake`'s.
 //! - [`worker`] (feature `worker`): the `sim-worker` process.
@@ -18,6 +20,8 @@
 pub mod config;
 pub mod friction;
 pub mod mdp;
+#[cfg(feature = "cli")]
+pub mod reference;
 #[cfg(feature = "cli")]
 pub mod render;
 pub mod sensors;

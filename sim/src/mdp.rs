@@ -140,6 +140,14 @@ impl MultiSnakeMdp {
         self.grid
     }
 
+    /// Puts snake `k` at rest, straight, at `pose`, and makes the pose's discretised state its
+    /// current state (the reference model's sampler places snakes this way).
+    pub fn place(&mut self, k: usize, pose: Pose2) {
+        self.world.reset_snake(k, pose);
+        let cell_m = self.world.terrain(k).cell_m();
+        self.states[k] = self.grid.discretise(cell_m, pose);
+    }
+
     /// A noisy curvature reading of snake `k`'s links, 1/m.
     pub fn read_curvature(&mut self, k: usize) -> [f64; N_LINKS] {
         self.sensors[k].read(self.world.snake(k), self.world.physics())

@@ -13,11 +13,14 @@
 
 use crate::config::{LayoutSource, SimConfig};
 use crate::mdp::MultiSnakeMdp;
+use crate::reference::{ReferenceModel, ReferenceScore};
 use crate::terrain::Terrain;
 use agents::clustering::NormalWishart;
 use agents::experiment::adjusted_rand_index;
 use agents::learners::OutcomeLikelihood;
-use agents::learners::{AnyLearner, Clusters, ExplorationMode, Learner, LearnerParams};
+use agents::learners::{
+    AnyLearner, Clusters, ExplorationMode, Learner, LearnerKind, LearnerParams,
+};
 use agents::model::{ActionId, MomentTable, Moments};
 use agents::planning::ValueIteration;
 use serde::Serialize;
@@ -32,10 +35,47 @@ pub struct TypeMapPlan {
     pub snakes: usize,
     /// Score the map every this many transitions.
     pub eval_every: usize,
-    /// SC-Rmax's `K`, or `auto`.
-    pub clusters: Clusters,
+    /// Which learner acts.
+    pub learner: SnakeLearner,
     /// Known-ness threshold `m`.
     pub m: f64,
+}
+
+/// The learners of the snake benchmarks, all with the same `m`, `gamma` and seeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum SnakeLearner {
+    /// Plain Rmax.
+    Rmax,
+    /// RAM-Rmax told the true type of every cell (each heading sector its own frame, as
+    /// SC-Rmax's laws `T_k(a, f)` are).
+    Oracle,
+    /// SC-Rmax, told `K` or learning it.
+    ScRmax(Clusters),
+}
+
+impl SnakeLearner {
+    /// The name in reports: `rmax`, `oracle`, `sc_rmax_k4`, `sc_rmax_auto`.
+    pub fn name(self) -> String {
+        match self {
+            SnakeLearner::Rmax => "rmax".into(),
+            SnakeLearner::Oracle => "oracle".into(),
+            SnakeLearner::ScRmax(Clusters::Fixed(k)) => format!("sc_rmax_k{k}"),
+            SnakeLearner::ScRmax(Clusters::Auto) => "sc_rmax_auto".into(),
+        }
+    }
+}
+
+/// The model error and policy gap of a run against a [`ReferenceModel`], at each evaluation.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ReferenceTrace {
+    /// `V°(start)`, the reference policy's value on the reference.
+    pub reference_value: f64,
+    /// `V^rand(start)` of the uniformly random policy on the reference.
+    pub random_value: f64,
+    /// [`ReferenceScore::model_error`] at each evaluation.
+    pub model_error: Vec<f64>,
+    /// [`ReferenceScore::policy_gap`] at each evaluation.
+    pub policy_gap: Vec<f64>,
 }
 
 /// What one run measured.
@@ -43,6 +83,8 @@ pub struct TypeMapPlan {
 pub struct TypeMapRun {
     /// The layout's name.
     pub layout: String,
+    /// [`SnakeLearner::name`].
+    pub learner: String,
     /// `gaussian` or `categorical`.
     pub likelihood: &'static str,
     /// The learner's and the snakes' seed.
@@ -70,6 +112,8 @@ pub struct TypeMapRun {
     /// fitted laws. A learner whose partition is wrong yet fits better is limited by its
     /// model, not by its search.
     pub true_laws: TrueLawCheck,
+    /// Against the reference model, when the run was given one.
+    pub reference: Option<ReferenceTrace>,
 }
 
 /// The final data scored under laws fitted on a partition ([`TypeMapRun::true_laws`]).
@@ -149,6 +193,23 @@ fn true_law_check(
     }
 }
 
+/// The terrain type of every cell, row-major (`cell = y * nx + x`).
+pub fn cell_terrains(terrain: &Terrain) -> Vec<u32> {
+    let nx = terrain.nx();
+    (0..nx * terrain.ny())
+        .map(|c| terrain.type_at(c % nx, c / nx).index() as u32)
+        .collect()
+}
+
+/// The oracle's type of every state `s = cell * headings + heading`: its cell's terrain, each
+/// heading sector its own frame (`terrain * headings + heading`), as SC-Rmax's laws
+/// `T_k(a, f)` split them.
+pub fn oracle_types(cell_terrains: &[u32], headings: usize) -> Vec<u32> {
+    (0..cell_terrains.len() * headings)
+        .map(|s| cell_terrains[s / headings] * headings as u32 + (s % headings) as u32)
+        .collect()
+}
+
 /// The name of a likelihood in reports.
 pub fn likelihood_name(l: &OutcomeLikelihood) -> &'static str {
     match l {
@@ -157,19 +218,19 @@ pub fn likelihood_name(l: &OutcomeLikelihood) -> &'static str {
     }
 }
 
-/// Runs SC-Rmax with `likelihood` on the physics MDP of `cfg` and scores its cell map.
+/// Runs the plan's learner (SC-Rmax with `likelihood`) on the physics MDP of `cfg` and scores
+/// its cell map, and its model and policy against `reference` when given.
 pub fn run(
     cfg: &SimConfig,
     layout: &str,
     plan: &TypeMapPlan,
     likelihood: OutcomeLikelihood,
     seed: u64,
+    reference: Option<&ReferenceModel>,
 ) -> anyhow::Result<TypeMapRun> {
     let terrain = Terrain::from_config(&cfg.terrain)?;
     let (nx, ny) = (terrain.nx(), terrain.ny());
-    let truth: Vec<u32> = (0..nx * ny)
-        .map(|c| terrain.type_at(c % nx, c / nx).index() as u32)
-        .collect();
+    let truth = cell_terrains(&terrain);
     let mut mdp = MultiSnakeMdp::new(cfg.clone(), seed, plan.snakes)?;
     let spec = mdp.spec().clone();
     let params = LearnerParams {
@@ -180,11 +241,19 @@ pub fn run(
         likelihood,
         vi: ValueIteration::default(),
     };
-    let (kind, params) = plan.clusters.sc_rmax(params);
-    let mut learner = AnyLearner::new(kind, &spec, &params, None)?;
+    let headings = spec.sites.n_frames();
+    let state_types = oracle_types(&truth, headings);
+    let (kind, params) = match plan.learner {
+        SnakeLearner::Rmax => (LearnerKind::Rmax, params),
+        SnakeLearner::Oracle => (LearnerKind::Oracle, params),
+        SnakeLearner::ScRmax(clusters) => clusters.sc_rmax(params),
+    };
+    let mut learner = AnyLearner::new(kind, &spec, &params, Some(&state_types))?;
     learner.update();
+    let score = reference.map(|r| ReferenceScore::new(&r.probs, &spec, params.vi, &state_types));
     let mut out = TypeMapRun {
         layout: layout.to_owned(),
+        learner: plan.learner.name(),
         likelihood: likelihood_name(&likelihood),
         seed,
         eval_samples: Vec::new(),
@@ -196,6 +265,11 @@ pub fn run(
         interior_ari: Vec::new(),
         samples_to_map: None,
         true_laws: TrueLawCheck::default(),
+        reference: score.as_ref().map(|s| ReferenceTrace {
+            reference_value: s.reference_value(),
+            random_value: s.random_value(),
+            ..ReferenceTrace::default()
+        }),
     };
     let interior: Vec<bool> = (0..nx * ny)
         .map(|c| {
@@ -213,7 +287,6 @@ pub fn run(
         })
         .collect();
     out.interior_cells = interior.iter().filter(|&&i| i).count();
-    let headings = spec.sites.n_frames();
     let mut taken = 0;
     let mut next_eval = plan.eval_every;
     while taken < plan.samples {
@@ -243,6 +316,10 @@ pub fn run(
                 &inner.iter().map(|&i| learned[i]).collect::<Vec<_>>(),
                 &inner.iter().map(|&i| known[i]).collect::<Vec<_>>(),
             ));
+            if let (Some(score), Some(trace)) = (&score, &mut out.reference) {
+                trace.model_error.push(score.model_error(&learner));
+                trace.policy_gap.push(score.policy_gap(&learner));
+            }
         }
     }
     // The check scores with the snake's prior whichever evidence the learner used.

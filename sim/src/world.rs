@@ -192,6 +192,34 @@ where
     });
 }
 
+/// Runs `f` on every job on `threads` threads, each thread taking the next job when it
+/// finishes one (for jobs of unequal length, such as whole learning runs), and returns the
+/// results in job order.
+pub fn map_jobs<J, R, F>(jobs: &[J], threads: usize, f: F) -> Vec<R>
+where
+    J: Sync,
+    R: Send,
+    F: Fn(&J) -> R + Sync,
+{
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::Mutex::new(Vec::with_capacity(jobs.len()));
+    std::thread::scope(|scope| {
+        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(job) = jobs.get(i) else {
+                    break;
+                };
+                let r = f(job);
+                done.lock().unwrap_or_else(|e| e.into_inner()).push((i, r));
+            });
+        }
+    });
+    let mut done = done.into_inner().unwrap_or_else(|e| e.into_inner());
+    done.sort_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, r)| r).collect()
+}
+
 /// Advances every world by `n` steps on `threads` threads (see [`for_each_world`]).
 pub fn step_worlds(worlds: &mut [SnakeWorld], threads: usize, n: usize) {
     for_each_world(worlds, threads, |w| w.run(n));

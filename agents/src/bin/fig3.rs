@@ -5,8 +5,8 @@
 //! experiment of [`k_sweep`] instead.
 
 use agents::envs::GridConfig;
-use agents::experiment::RunTrace;
-use agents::experiment::{bootstrap_ci, mean, median, resampled_mean, BOOTSTRAP_RESAMPLES};
+use agents::experiment::BOOTSTRAP_RESAMPLES;
+use agents::experiment::{censored_measure, paired_ratio, RunTrace};
 use agents::experiment::{run_generative, Allocation, GenerativeTrace};
 use agents::experiment::{AMBIGUOUS_BUDGET, CONFIRM_EVALUATIONS, WARM_ROUNDS};
 use agents::learners::OutcomeLikelihood;
@@ -280,55 +280,6 @@ fn measure(runs: &[&RunTrace], steps: usize, pick: fn(&RunTrace) -> Option<usize
     censored_measure(&picked, steps)
 }
 
-/// [`measure`] of per-seed values, `None` for a censored run.
-fn censored_measure(runs: &[Option<usize>], steps: usize) -> Value {
-    let per_seed: Vec<f64> = runs.iter().map(|r| r.unwrap_or(steps) as f64).collect();
-    let censored: Vec<bool> = runs.iter().map(Option::is_none).collect();
-    let ci = bootstrap_ci(per_seed.len(), |idx| resampled_mean(&per_seed, idx));
-    json!({
-        "mean": mean(&per_seed),
-        "mean_ci95": ci.map(|(lo, hi)| [lo, hi]),
-        "median": median(&per_seed),
-        "max_over_median": per_seed.iter().cloned().fold(0.0, f64::max) / median(&per_seed),
-        "per_seed": per_seed,
-        "censored": censored,
-        "censored_runs": censored.iter().filter(|&&c| c).count(),
-        "mean_is_lower_bound": censored.iter().any(|&c| c),
-    })
-}
-
-/// `mean(a) / mean(b)` over the same seeds, with the paired bootstrap 95% interval, the ratio
-/// of medians and the censoring of both sides: a censored numerator makes the ratio a lower
-/// bound, a censored denominator an upper bound, both make it neither.
-fn ratio(a: &Value, b: &Value) -> Value {
-    let seeds = |v: &Value| -> Vec<f64> {
-        v["per_seed"]
-            .as_array()
-            .map(|xs| xs.iter().filter_map(Value::as_f64).collect())
-            .unwrap_or_default()
-    };
-    let (xa, xb) = (seeds(a), seeds(b));
-    let n = xa.len().min(xb.len());
-    let ci = bootstrap_ci(n, |idx| resampled_mean(&xa, idx) / resampled_mean(&xb, idx));
-    let (ca, cb) = (
-        a["censored_runs"].as_u64().unwrap_or(0),
-        b["censored_runs"].as_u64().unwrap_or(0),
-    );
-    json!({
-        "mean_ratio": mean(&xa) / mean(&xb),
-        "mean_ratio_ci95": ci.map(|(lo, hi)| [lo, hi]),
-        "median_ratio": median(&xa) / median(&xb),
-        "numerator_censored_runs": ca,
-        "denominator_censored_runs": cb,
-        "bound": match (ca > 0, cb > 0) {
-            (false, false) => "exact",
-            (true, false) => "lower",
-            (false, true) => "upper",
-            (true, true) => "unknown",
-        },
-    })
-}
-
 fn summarise(
     args: &Args,
     m: f64,
@@ -353,13 +304,13 @@ fn summarise(
     }
     let both = |a: &str, b: &str| {
         json!({
-            "samples_to_model_precision": ratio(&learners[a]["samples_to_model_precision"], &learners[b]["samples_to_model_precision"]),
-            "samples_to_policy": ratio(&learners[a]["samples_to_policy"], &learners[b]["samples_to_policy"]),
+            "samples_to_model_precision": paired_ratio(&learners[a]["samples_to_model_precision"], &learners[b]["samples_to_model_precision"]),
+            "samples_to_policy": paired_ratio(&learners[a]["samples_to_policy"], &learners[b]["samples_to_policy"]),
         })
     };
     let sc = kinds[1].name();
     let over = |a: &Value, b: &Value| {
-        ratio(
+        paired_ratio(
             &a["samples_to_model_precision"],
             &b["samples_to_model_precision"],
         )

@@ -2,6 +2,7 @@
 //! learner on the generative model ([`run_generative`], its inference floor), model error and
 //! clustering agreement, and the summary statistics every benchmark reports.
 
+mod censored;
 mod generative;
 mod metrics;
 #[cfg(feature = "plots")]
@@ -9,6 +10,7 @@ mod plot;
 mod run;
 mod summary;
 
+pub use censored::{censored_measure, paired_ratio};
 pub use generative::{
     run_generative, Allocation, GenerativeTrace, AMBIGUOUS_BUDGET, CONFIRM_EVALUATIONS, WARM_ROUNDS,
 };

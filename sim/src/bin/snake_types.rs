@@ -11,7 +11,8 @@ use agents::learners::{Clusters, OutcomeLikelihood};
 use clap::{Parser, ValueEnum};
 use serde::Serialize;
 use sim::config::SimConfig;
-use sim::type_map::{layouts, run, TypeMapPlan, TypeMapRun};
+use sim::type_map::{layouts, run, SnakeLearner, TypeMapPlan, TypeMapRun};
+use sim::world::map_jobs;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -38,7 +39,7 @@ enum Evidence {
         runs the config's seeded layout and two more seeds of it (or the config's own map), \
         and reports per layout and evidence the final scores' mean and median over seeds with \
         bootstrap intervals, and the samples until the ARI settles at 0.8 or more (censored \
-        runs flagged). Policy and model-precision measures are not part of this benchmark."
+        runs flagged). Policy and model-precision measures are snake-fig's."
 )]
 struct Args {
     /// Simulation config (JSON); the built-in defaults (sim/config/snake.default.json) without one.
@@ -154,7 +155,7 @@ fn main() -> anyhow::Result<()> {
         samples: args.samples as usize,
         snakes: args.snakes as usize,
         eval_every: args.eval_every as usize,
-        clusters: args.clusters,
+        learner: SnakeLearner::ScRmax(args.clusters),
         m: args.m,
     };
     let evidence: Vec<OutcomeLikelihood> = match args.evidence {
@@ -171,44 +172,30 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let t0 = Instant::now();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|scope| {
-        for _ in 0..args.threads {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some((name, c, l, seed)) = jobs.get(i) else {
-                    break;
-                };
-                let r = run(c, name, &plan, *l, *seed);
-                if let Ok(r) = &r {
-                    eprintln!(
-                        "{} {} seed {}: {} types, ARI {:.2}, agreement {:.2} over {} cells; interior ARI {:.2} over {} cells; \
-                         true laws classify {:.2} of the cells; log-likelihood of the true partition {:.0}, of the learner's {:.0}",
-                        r.layout,
-                        r.likelihood,
-                        r.seed,
-                        r.n_types.last().unwrap_or(&0),
-                        r.ari.last().unwrap_or(&0.0),
-                        r.agreement.last().unwrap_or(&0.0),
-                        r.cells_seen.last().unwrap_or(&0),
-                        r.interior_ari.last().unwrap_or(&0.0),
-                        r.interior_cells,
-                        r.true_laws.agreement,
-                        r.true_laws.log_likelihood,
-                        r.true_laws.learner_log_likelihood
-                    );
-                }
-                results.lock().expect("no panics").push((i, r));
-            });
+    let runs: Vec<TypeMapRun> = map_jobs(&jobs, args.threads as usize, |(name, c, l, seed)| {
+        let r = run(c, name, &plan, *l, *seed, None);
+        if let Ok(r) = &r {
+            eprintln!(
+                "{} {} seed {}: {} types, ARI {:.2}, agreement {:.2} over {} cells; interior ARI {:.2} over {} cells; \
+                 true laws classify {:.2} of the cells; log-likelihood of the true partition {:.0}, of the learner's {:.0}",
+                r.layout,
+                r.likelihood,
+                r.seed,
+                r.n_types.last().unwrap_or(&0),
+                r.ari.last().unwrap_or(&0.0),
+                r.agreement.last().unwrap_or(&0.0),
+                r.cells_seen.last().unwrap_or(&0),
+                r.interior_ari.last().unwrap_or(&0.0),
+                r.interior_cells,
+                r.true_laws.agreement,
+                r.true_laws.log_likelihood,
+                r.true_laws.learner_log_likelihood
+            );
         }
-    });
-    let mut results = results.into_inner().expect("no panics");
-    results.sort_by_key(|(i, _)| *i);
-    let runs: Vec<TypeMapRun> = results
-        .into_iter()
-        .map(|(_, r)| r)
-        .collect::<anyhow::Result<_>>()?;
+        r
+    })
+    .into_iter()
+    .collect::<anyhow::Result<_>>()?;
     let report = Report {
         plan,
         seconds: t0.elapsed().as_secs_f64(),
