@@ -5,7 +5,8 @@ use agents::experiment::next_state_l1;
 use agents::planning::ValueIteration;
 use sim::config::SimConfig;
 use sim::mdp::MultiSnakeMdp;
-use sim::reference::{estimate, open_states, ReferenceModel, ReferencePlan, ReferenceScore};
+use sim::reference::{cache_path, estimate, load_or_estimate, open_states};
+use sim::reference::{ReferenceModel, ReferencePlan, ReferenceScore};
 use sim::terrain::Terrain;
 use sim::type_map::{cell_terrains, oracle_types};
 use std::sync::OnceLock;
@@ -112,4 +113,26 @@ fn the_type_floor_and_the_reference_policy_are_what_pooling_by_terrain_gives() {
     assert_eq!(score.optimal_policy_on(&pooled), score.reference_policy());
     assert!(score.reference_value() <= score.per_pair_optimum() + 1e-9);
     assert!(score.random_value() < score.reference_value());
+}
+
+#[test]
+fn a_damaged_or_misshapen_cache_is_estimated_again() {
+    let dir = std::env::temp_dir().join(format!("snake-reference-{}", std::process::id()));
+    let (cfg, plan) = (small(), plan(2, 3));
+    let (first, cached) = load_or_estimate(&cfg, &plan, &dir, 2).unwrap();
+    assert!(!cached);
+    let (again, cached) = load_or_estimate(&cfg, &plan, &dir, 2).unwrap();
+    assert!(cached);
+    assert_eq!(again, first);
+    // A file that parses but holds laws of another shape, or that does not parse at all.
+    let path = cache_path(&dir, &cfg, &plan);
+    let mut short = first.clone();
+    short.probs.truncate(10);
+    std::fs::write(&path, serde_json::to_vec(&short).unwrap()).unwrap();
+    let (fresh, cached) = load_or_estimate(&cfg, &plan, &dir, 2).unwrap();
+    assert!(!cached);
+    assert_eq!(fresh.probs, first.probs);
+    std::fs::write(&path, b"{ not json").unwrap();
+    assert!(!load_or_estimate(&cfg, &plan, &dir, 2).unwrap().1);
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -87,6 +87,20 @@ impl ReferenceModel {
         self.split_half_l1 / 2.0
     }
 
+    /// Whether the laws fit `spec`: one row of outcomes per (state, action), each a law
+    /// (finite, in `[0, 1]`, summing to 1), and half counts of the same shape.
+    pub fn fits(&self, spec: &EnvSpec) -> bool {
+        let rs = spec.ram.spec();
+        let (pairs, h) = (rs.n_states * rs.n_actions, rs.n_outcomes);
+        self.samples.len() == pairs
+            && self.probs.len() == pairs * h
+            && self.half_counts.iter().all(|c| c.len() == pairs * h)
+            && self.probs.chunks(h).all(|row| {
+                row.iter().all(|p| (0.0..=1.0).contains(p))
+                    && (row.iter().sum::<f64>() - 1.0).abs() < 1e-6
+            })
+    }
+
     /// Half `i`'s own `P(o | s, a)`: an independent estimate from half the samples.
     pub fn half_probs(&self, i: usize) -> Vec<f64> {
         let h = self.probs.len() / self.samples.len().max(1);
@@ -119,8 +133,8 @@ pub fn cache_path(dir: &Path, cfg: &SimConfig, plan: &ReferencePlan) -> PathBuf 
 }
 
 /// The cached reference of `cfg` and `plan` in `dir`, or a fresh estimate written there
-/// atomically. A cache file that does not parse, or whose key differs, is estimated again
-/// (with a warning).
+/// atomically. A cache file that does not parse, whose key differs, or whose laws do not fit
+/// the config's MDP ([`ReferenceModel::fits`]) is estimated again, with a warning.
 pub fn load_or_estimate(
     cfg: &SimConfig,
     plan: &ReferencePlan,
@@ -131,9 +145,11 @@ pub fn load_or_estimate(
     let key = cache_key(cfg, plan);
     if let Ok(bytes) = std::fs::read(&path) {
         match serde_json::from_slice::<ReferenceModel>(&bytes) {
-            Ok(r) if r.key == key && r.format == FORMAT => return Ok((r, true)),
+            Ok(r) if r.key == key && r.format == FORMAT && r.fits(&cfg.task().spec()) => {
+                return Ok((r, true))
+            }
             Ok(_) => {
-                tracing::warn!(path = %path.display(), "reference cache is for another config; estimating again")
+                tracing::warn!(path = %path.display(), "reference cache is for another config or does not fit its MDP; estimating again")
             }
             Err(e) => {
                 tracing::warn!(path = %path.display(), error = %e, "reference cache does not parse; estimating again")

@@ -49,6 +49,9 @@ pub fn csv(runs: &[TypeMapRun]) -> String {
     out
 }
 
+/// One learner's median curve in a panel: its name, its points and its colour.
+type Curve = (String, Vec<(f64, f64)>, RGBColor);
+
 /// The three measures a panel column shows.
 const PANELS: [&str; 3] = [
     "type-map ARI",
@@ -85,7 +88,7 @@ pub fn draw(
         for (cell, area) in rows.iter().enumerate() {
             let (layout, p) = (&maps[cell / PANELS.len()].0, cell % PANELS.len());
             // Rmax has no types, so it has no type map to score.
-            let curves: Vec<(String, Vec<(f64, f64)>, RGBColor)> = learners
+            let curves: Vec<Curve> = learners
                 .iter()
                 .zip(colours)
                 .filter(|&(&l, _)| p != 0 || l != SnakeLearner::Rmax)
