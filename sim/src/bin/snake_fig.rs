@@ -274,9 +274,8 @@ fn main() -> anyhow::Result<()> {
     for (name, c) in &maps {
         let (r, cached) =
             load_or_estimate(c, &plan, &args.out.join("reference"), args.threads as usize)?;
-        let spec = sim::mdp::MultiSnakeMdp::new(c.clone(), 0, 1)?
-            .spec()
-            .clone();
+        c.validate()?;
+        let spec = c.task().spec();
         let vi = ValueIteration::default();
         let truth = cell_terrains(&Terrain::from_config(&c.terrain)?);
         let types = oracle_types(&truth, spec.sites.n_frames());

@@ -42,9 +42,7 @@ pub fn estimate(
     })
     .into_iter()
     .collect::<anyhow::Result<Vec<_>>>()?;
-    let spec = MultiSnakeMdp::new(cfg.clone(), plan.seed, 1)?
-        .spec()
-        .clone();
+    let spec = cfg.task().spec();
     let rs = *spec.ram.spec();
     let (na, h) = (rs.n_actions, rs.n_outcomes);
     let mut halves = [
@@ -65,7 +63,7 @@ pub fn estimate(
     }
     let mut probs = Vec::with_capacity(rs.n_states * na * h);
     let mut l1 = 0.0;
-    let open = open_states(&spec);
+    let open = open_states(&spec).len();
     for s in 0..rs.n_states {
         for a in 0..na {
             let i = rs.sao(s, a, 0);
@@ -73,7 +71,7 @@ pub fn estimate(
                 .map(|o| halves[0][i + o] + halves[1][i + o])
                 .collect();
             probs.extend(law(&both));
-            if open.contains(&s) {
+            if !spec.task.terminal[s] {
                 let (p, q) = (law(&halves[0][i..i + h]), law(&halves[1][i..i + h]));
                 l1 += next_state_l1(&spec.ram, s, &p, &q);
             }
@@ -86,7 +84,7 @@ pub fn estimate(
         probs,
         samples,
         half_counts: halves,
-        split_half_l1: l1 / (open.len() * na).max(1) as f64,
+        split_half_l1: l1 / (open * na).max(1) as f64,
         transitions,
         seconds: t0.elapsed().as_secs_f64(),
     })
