@@ -19,6 +19,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::borrow::Cow;
 use std::path::Path;
+use zenoh::qos::CongestionControl;
 
 /// One kind of hostile payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -287,36 +288,35 @@ pub(super) async fn flood(
             Source::Sim
         };
         let key = keys.transitions(source, worker_id)?;
-        router
-            .put(&key, target.payload(kind, (source, worker_id), rng))
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
+        put_blocking(router, &key, target.payload(kind, (source, worker_id), rng)).await?;
         report.hostile_sent += 1;
     }
     for worker in WORKERS {
         let key = keys.transitions(Source::Sim, worker)?;
         for _ in 0..RUN_FLOOD {
-            router
-                .put(&key, target.new_run(worker, rng))
-                .await
-                .map_err(anyhow::Error::from_boxed)?;
+            put_blocking(router, &key, target.new_run(worker, rng)).await?;
             report.hostile_sent += 1;
         }
     }
     let key = keys.transitions(Source::Sim, WORKERS[0])?;
-    router
-        .put(&key, target.oversize_batch(WORKERS[0], rng))
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
+    put_blocking(router, &key, target.oversize_batch(WORKERS[0], rng)).await?;
     report.hostile_sent += 1;
     for (key, p) in replays {
-        router
-            .put(key, p)
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
+        put_blocking(router, &key, p).await?;
         report.replays_sent += 1;
     }
     Ok(())
+}
+
+/// Puts `payload` on `key`, waiting for room in the session's queue instead of dropping it
+/// under congestion (Zenoh's default for a put): the suite counts what it sent, and a
+/// replay dropped behind the oversize batch would hide a learner that folds it twice.
+async fn put_blocking(router: &zenoh::Session, key: &str, payload: Vec<u8>) -> anyhow::Result<()> {
+    router
+        .put(key, payload)
+        .congestion_control(CongestionControl::Block)
+        .await
+        .map_err(anyhow::Error::from_boxed)
 }
 
 #[cfg(test)]
