@@ -90,9 +90,9 @@ pub struct ControlParams {
 struct Running {
     state: StateId,
     action: ActionId,
-    /// The pose the primitive began at.
+    /// The pose the primitive's hold began at (after its settle): the relocation's origin.
     start: Pose2,
-    /// Whether the pose came within the wall margin during the primitive.
+    /// Whether the pose came within the wall margin during the hold.
     near_wall: bool,
     primitive: MotionPrimitive,
     policy_version: u64,
@@ -110,6 +110,8 @@ pub struct Controller {
     safety: SafetyTracker,
     running: Option<Running>,
     ticks_per_primitive: u64,
+    /// Control periods of the settle before each primitive (`mdp.primitives.settle_s`).
+    settle_ticks: u64,
     awaiting_reset: bool,
     hardware_fault: bool,
     aborted: u64,
@@ -144,6 +146,7 @@ impl Controller {
     ) -> Self {
         let ticks_per_primitive =
             (p.mdp.primitives.duration_s / p.period_s).round().max(1.0) as u64;
+        let settle_ticks = (p.mdp.primitives.settle_s / p.period_s).round() as u64;
         let jitter = Jitter::new(p.wall_period);
         Controller {
             hw,
@@ -166,6 +169,7 @@ impl Controller {
             safety: SafetyTracker::default(),
             running: None,
             ticks_per_primitive,
+            settle_ticks,
             awaiting_reset: false,
             hardware_fault: false,
             aborted: 0,
@@ -322,10 +326,32 @@ impl Controller {
                 }
             }
         };
-        let act = Actuation::Gait {
-            gait: self.p.mdp.primitives.gait,
-            primitive: run.primitive,
-            t: run.tick as f64 * self.p.period_s,
+        let gait = self.p.mdp.primitives.gait;
+        let (act, run) = match run.tick.checked_sub(self.settle_ticks) {
+            None => (
+                Actuation::Settle {
+                    gait,
+                    primitive: run.primitive,
+                },
+                run,
+            ),
+            Some(held) => (
+                Actuation::Gait {
+                    gait,
+                    primitive: run.primitive,
+                    t: held as f64 * self.p.period_s,
+                },
+                // The hold starts here: the relocation is measured from this pose.
+                if held == 0 {
+                    Running {
+                        start: pose,
+                        near_wall: false,
+                        ..run
+                    }
+                } else {
+                    run
+                },
+            ),
         };
         self.max_duty = self.max_duty.max(act.peak_duty());
         if let Err(e) = self.hw.actuate(&act, self.p.period_s) {
@@ -342,7 +368,7 @@ impl Controller {
             near_wall: run.near_wall || self.near_wall(pose),
             ..run
         };
-        if run.tick < self.ticks_per_primitive {
+        if run.tick < self.settle_ticks + self.ticks_per_primitive {
             self.running = Some(run);
             return;
         }

@@ -350,6 +350,11 @@ impl SimConfig {
     pub fn steps_per_primitive(&self) -> usize {
         (self.mdp.primitives.duration_s / self.dt_s).round() as usize
     }
+
+    /// Physics steps of the settle before each primitive (`mdp.primitives.settle_s`).
+    pub fn steps_per_settle(&self) -> usize {
+        (self.mdp.primitives.settle_s / self.dt_s).round() as usize
+    }
 }
 
 fn invalid(msg: impl Into<String>) -> ConfigError {
@@ -381,6 +386,20 @@ mod tests {
             SnakeTaskConfig::from_json(text).unwrap(),
             SimConfig::default().task()
         );
+    }
+
+    #[test]
+    fn a_settle_outside_zero_to_the_hold_is_rejected() {
+        let with = |settle_s: f64| {
+            let mut c = SimConfig::default();
+            c.mdp.primitives.settle_s = settle_s;
+            c.validate()
+        };
+        assert!(with(0.0).is_ok());
+        assert!(with(2.0).is_ok());
+        for bad in [-0.1, 2.5, f64::NAN, f64::INFINITY] {
+            assert!(with(bad).is_err(), "settle_s = {bad} accepted");
+        }
     }
 
     #[test]

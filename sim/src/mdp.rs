@@ -14,7 +14,6 @@
 
 use crate::config::SimConfig;
 use crate::sensors::CurvatureSensor;
-use crate::snake::Drive;
 use crate::terrain::Terrain;
 use crate::world::SnakeWorld;
 use agents::envs::snake::{ConfigError, Pose2, SnakeGrid, N_LINKS};
@@ -154,14 +153,15 @@ impl MultiSnakeMdp {
     }
 
     /// Every snake takes its action (`actions[k]` for snake `k`; missing entries repeat the
-    /// last one), holds it for the primitive's duration, and reports its step. An action out
-    /// of range is clamped to the last primitive and counted.
+    /// last one): it settles into the primitive's opening shape for `settle_s`, holds the
+    /// primitive for its duration, and reports its step. The relocation is measured over the
+    /// hold; the state reached, over both. An action out of range is clamped to the last
+    /// primitive and counted.
     pub fn step(&mut self, actions: &[ActionId]) -> Vec<Step> {
         let cfg = self.world.config().clone();
         let prims = &cfg.mdp.primitives;
         let n_actions = prims.len();
         let mut taken = Vec::with_capacity(self.len());
-        let mut start_pose = Vec::with_capacity(self.len());
         for k in 0..self.len() {
             let mut a = actions.get(k).or(actions.last()).copied().unwrap_or(0) as usize;
             if a >= n_actions {
@@ -169,17 +169,11 @@ impl MultiSnakeMdp {
                 self.stats.bad_actions += 1;
                 a = n_actions - 1;
             }
-            self.world.set_drive(
-                k,
-                Drive::Gait {
-                    gait: prims.gait,
-                    primitive: prims.primitives[a],
-                },
-            );
-            taken.push(a as ActionId);
-            start_pose.push(self.world.snake(k).pose(self.world.physics()));
+            taken.push(a);
         }
-        self.world.run(cfg.steps_per_primitive());
+        let listed: Vec<(usize, usize)> = taken.iter().copied().enumerate().collect();
+        let start_pose = self.world.run_primitives(&listed);
+        let taken: Vec<ActionId> = taken.into_iter().map(|a| a as ActionId).collect();
         (0..self.len())
             .map(|k| self.finish_step(k, taken[k], start_pose[k], &cfg))
             .collect()

@@ -57,6 +57,15 @@ pub enum Drive {
         /// Amplitude and offset.
         primitive: MotionPrimitive,
     },
+    /// A primitive's opening shape: the valves held at Eq. 1's duty cycles at `t = 0`
+    /// through the same PWM and chambers, so the pressures settle on the primitive's first
+    /// values (`mdp.primitives.settle_s`).
+    Settle {
+        /// Frequency and phase delay.
+        gait: GaitParams,
+        /// Amplitude and offset.
+        primitive: MotionPrimitive,
+    },
     /// Validation mode: joints driven straight to a prescribed curvature wave, bypassing
     /// the valves, with joint springs `stiffness_gain` times stiffer than the soft links.
     Wave {
@@ -200,9 +209,13 @@ impl Snake {
         let dt = cfg.dt_s;
         let a = &cfg.actuation;
         let (kappa, stiffness): ([f64; N_LINKS], f64) = match self.drive {
-            Drive::Gait { gait, primitive } => {
+            Drive::Gait { gait, primitive } | Drive::Settle { gait, primitive } => {
                 if self.drive_time + 1e-12 >= self.next_pwm_sample {
-                    self.held_duty = duty_cycles(&gait, &primitive, self.drive_time);
+                    let t = match self.drive {
+                        Drive::Settle { .. } => 0.0,
+                        _ => self.drive_time,
+                    };
+                    self.held_duty = duty_cycles(&gait, &primitive, t);
                     self.next_pwm_sample += 1.0 / a.pwm_hz;
                 }
                 let blend = 1.0 - (-dt / a.pressure_tau_s).exp();
@@ -224,7 +237,7 @@ impl Snake {
             let s = (j + 1) as f64 * self.seg_len;
             let curvature = match self.drive {
                 Drive::Wave { wave, .. } => wave.curvature(s, self.drive_time),
-                Drive::Gait { .. } => {
+                Drive::Gait { .. } | Drive::Settle { .. } => {
                     let k = j + 1;
                     let link = k / self.segments_per_link;
                     if k % self.segments_per_link == 0 {

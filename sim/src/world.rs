@@ -122,6 +122,37 @@ impl SnakeWorld {
         self.snakes[i].set_drive(drive);
     }
 
+    /// Runs one motion primitive on each snake of `primitives` (`(snake, action)`, actions
+    /// of the config's set): the settle into its opening shape for `mdp.primitives.settle_s`
+    /// ([`Drive::Settle`]), then the hold for `duration_s` ([`Drive::Gait`]). Returns each
+    /// listed snake's pose at the start of its hold, which its relocation is measured from;
+    /// its wall flag covers the hold. Snakes not listed keep their drives.
+    pub fn run_primitives(&mut self, primitives: &[(usize, usize)]) -> Vec<Pose2> {
+        let prims = self.cfg.mdp.primitives.clone();
+        let drive = |a: usize, settle: bool| {
+            let (gait, primitive) = (prims.gait, prims.primitives[a]);
+            if settle {
+                Drive::Settle { gait, primitive }
+            } else {
+                Drive::Gait { gait, primitive }
+            }
+        };
+        let (settle, hold) = (self.cfg.steps_per_settle(), self.cfg.steps_per_primitive());
+        if settle > 0 {
+            for &(k, a) in primitives {
+                self.snakes[k].set_drive(drive(a, true));
+            }
+            self.run(settle);
+        }
+        let mut starts = Vec::with_capacity(primitives.len());
+        for &(k, a) in primitives {
+            self.snakes[k].set_drive(drive(a, false));
+            starts.push(self.snakes[k].pose(&self.physics));
+        }
+        self.run(hold);
+        starts
+    }
+
     /// Puts snake `i` back at rest, straight, at `pose`.
     pub fn reset_snake(&mut self, i: usize, pose: Pose2) {
         self.snakes[i].reset(&mut self.physics, pose);

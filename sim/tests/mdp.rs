@@ -8,7 +8,9 @@ use rand_chacha::ChaCha8Rng;
 use sim::config::SimConfig;
 use sim::mdp::MultiSnakeMdp;
 use sim::mdp::SnakeMdp;
+use sim::snake::Drive;
 use sim::terrain::{Terrain, TerrainType};
+use sim::world::SnakeWorld;
 use std::sync::Arc;
 
 fn actions(seed: u64, n: usize, n_actions: usize) -> Vec<ActionId> {
@@ -228,13 +230,15 @@ fn smooth_floor_outcomes_differ_from_carpet() {
 }
 
 /// Every transition carries the body's displacement over its own primitive, in the start
-/// pose's frame; the off-cell flag is the task's on-cell rule applied to the start and end
-/// poses; and the wall flag tells a snake pressing into the arena's wall from one in the
-/// middle.
+/// pose's frame (without a settle the hold is the whole primitive); the off-cell flag is the
+/// task's on-cell rule applied to the start and end poses; and the wall flag tells a snake
+/// pressing into the arena's wall from one in the middle.
 #[test]
 fn transitions_carry_the_displacement_and_wall_contact() {
     let task = SimConfig::default().task();
-    let mut b = MultiSnakeMdp::new(SimConfig::default(), 11, 6).unwrap();
+    let mut unsettled = SimConfig::default();
+    unsettled.mdp.primitives.settle_s = 0.0;
+    let mut b = MultiSnakeMdp::new(unsettled, 11, 6).unwrap();
     let mut off_cell = [0usize; 2];
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let pose = |b: &MultiSnakeMdp, k: usize| b.world().snake(k).pose(b.world().physics());
@@ -278,4 +282,48 @@ fn transitions_carry_the_displacement_and_wall_contact() {
     // Facing -x from the first column: the fastest straight primitive drives into the wall.
     assert_eq!(touched([0, 3], 2), 4);
     assert_eq!(touched([3, 3], 0), 0);
+}
+
+/// With a settle, a transition's relocation runs from the pose at the end of the settle
+/// (the primitive's opening shape held for `settle_s`) to the end of the hold, as a world
+/// driven by hand through the same two drives measures it; the state reached is the end's.
+#[test]
+fn with_a_settle_the_relocation_is_measured_from_the_settled_pose() {
+    let cfg = SimConfig::default();
+    let prims = cfg.mdp.primitives.clone();
+    assert!(prims.settle_s > 0.0, "the default settles");
+    let terrain = Arc::new(Terrain::from_config(&cfg.terrain).unwrap());
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for action in [1usize, 5, 7] {
+        let start = sim::mdp::start_pose(&cfg, cfg.terrain.cell_m, &mut rng);
+        let mut mdp = MultiSnakeMdp::new(cfg.clone(), 0, 1).unwrap();
+        mdp.place(0, start);
+        let step = &mdp.step(&[action as ActionId])[0];
+        let d = step.transition.displacement.unwrap();
+
+        let mut world = SnakeWorld::new(&cfg);
+        world.add_snake(Arc::clone(&terrain), start);
+        let (gait, primitive) = (prims.gait, prims.primitives[action]);
+        world.set_drive(0, Drive::Settle { gait, primitive });
+        world.run(cfg.steps_per_settle());
+        let settled = world.snake(0).pose(world.physics());
+        world.set_drive(0, Drive::Gait { gait, primitive });
+        world.run(cfg.steps_per_primitive());
+        let end = world.snake(0).pose(world.physics());
+        let want = settled.displacement_to(end, false);
+        let whole = start.displacement_to(end, false);
+        for (got, want) in d.components().iter().zip(want.components()) {
+            assert!(
+                (got - want).abs() < 1e-5,
+                "action {action}: {d:?} vs {want:?}"
+            );
+        }
+        let apart: f32 = d
+            .components()
+            .iter()
+            .zip(whole.components())
+            .map(|(a, b)| (a - b).abs())
+            .sum();
+        assert!(apart > 1e-3, "action {action}: the settle moved nothing");
+    }
 }

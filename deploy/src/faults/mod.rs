@@ -91,8 +91,9 @@
 //!   from the robot (the bridge faults, estop_across_restart after the release,
 //!   journal_full after the durable learner's return), from the robot and `w2` (cut), from
 //!   every sender (kill_router). The virtual robot runs in real time, one motion primitive
-//!   (one transition) about every 2 s: a recovery that waits for a new robot transition
-//!   takes up to that long; the bound (`--recover-within`, 20 s) is ten primitives.
+//!   (one transition) about every 2.3 s (a 0.3 s settle, a 2 s hold): a recovery that
+//!   waits for a new robot transition takes up to that long; the bound
+//!   (`--recover-within`, 20 s) is about nine primitives.
 //!
 //! Each figure can fail: `tests/integration/faults_can_fail.rs` breaks one guarantee at a
 //! time with a test-only fault switch (`dedup_off`, `ack_before_durable`, `journal_delete_on_open`,

@@ -38,6 +38,15 @@ pub enum Actuation {
         /// Time since the primitive started, s (a whole number of control periods).
         t: f64,
     },
+    /// The primitive's opening shape: Eq. 1 at `t = 0`, held while the chambers settle
+    /// before the primitive runs (`mdp.primitives.settle_s`), the amplitude capped as for
+    /// [`Actuation::Gait`].
+    Settle {
+        /// Frequency and phase delay.
+        gait: GaitParams,
+        /// Amplitude and offset.
+        primitive: MotionPrimitive,
+    },
     /// Both chambers of every link vented.
     Vent,
 }
@@ -47,6 +56,7 @@ impl Actuation {
     pub fn duty(&self) -> [f64; N_LINKS] {
         match self {
             Actuation::Gait { gait, primitive, t } => duty_cycles(gait, primitive, *t),
+            Actuation::Settle { gait, primitive } => duty_cycles(gait, primitive, 0.0),
             Actuation::Vent => [0.0; N_LINKS],
         }
     }

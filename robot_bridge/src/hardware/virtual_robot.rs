@@ -3,7 +3,8 @@
 //!
 //! The valves go through the sim's own 60 Hz PWM and chamber model: an [`Actuation::Gait`]
 //! starts the sim's Eq. 1 drive at `t = 0` (same gait, same capped primitive, same PWM
-//! sampling instants as the controller's), [`Actuation::Vent`] a zero-amplitude drive.
+//! sampling instants as the controller's), an [`Actuation::Settle`] holds the sim's
+//! opening-shape drive, [`Actuation::Vent`] a zero-amplitude drive.
 
 use super::{Actuation, Hardware, HardwareError, RealityGap};
 use agents::envs::snake::Pose2;
@@ -84,7 +85,8 @@ pub struct VirtualRobot {
     world: SnakeWorld,
     sensor: CurvatureSensor,
     rng: ChaCha8Rng,
-    driving: Option<(GaitParams, MotionPrimitive)>,
+    /// The sim drive the valves are on, `None` when vented.
+    driving: Option<Drive>,
     probe: Arc<ValveProbe>,
 }
 
@@ -128,9 +130,17 @@ impl Hardware for VirtualRobot {
         self.probe.record(act);
         match *act {
             Actuation::Gait { gait, primitive, t } => {
-                if t == 0.0 || self.driving != Some((gait, primitive)) {
-                    self.world.set_drive(0, Drive::Gait { gait, primitive });
-                    self.driving = Some((gait, primitive));
+                let drive = Drive::Gait { gait, primitive };
+                if t == 0.0 || self.driving != Some(drive) {
+                    self.world.set_drive(0, drive);
+                    self.driving = Some(drive);
+                }
+            }
+            Actuation::Settle { gait, primitive } => {
+                let drive = Drive::Settle { gait, primitive };
+                if self.driving != Some(drive) {
+                    self.world.set_drive(0, drive);
+                    self.driving = Some(drive);
                 }
             }
             Actuation::Vent => {

@@ -19,7 +19,6 @@
 //! exactly the requested number of samples.
 
 use crate::config::SimConfig;
-use crate::snake::Drive;
 use crate::terrain::{Terrain, TerrainType};
 use crate::world::{for_each_world, SnakeWorld};
 use agents::envs::snake::{ConfigError, Pose2, HEADING_SECTORS};
@@ -196,10 +195,10 @@ impl<'a> TerrainSampler<'a> {
     /// One world of `n` fresh snakes: a random primitive, then the measured one.
     fn round(&mut self, n: usize, quota: usize) {
         let prims = &self.cfg.mdp.primitives;
-        let hold = self.cfg.steps_per_primitive();
         let (grid, cell_m) = (self.terrain.grid(), self.terrain.cell_m());
         let (w, h) = self.terrain.extent();
         let mut world = SnakeWorld::new(self.cfg);
+        let mut previous = Vec::with_capacity(n);
         for _ in 0..n {
             let pose = Pose2 {
                 x: self.rng.random_range(WALL_MARGIN_M..w - WALL_MARGIN_M),
@@ -207,10 +206,9 @@ impl<'a> TerrainSampler<'a> {
                 theta: self.rng.random_range(0.0..TAU),
             };
             let k = world.add_snake(Arc::clone(&self.terrain), pose);
-            let previous = self.rng.random_range(0..prims.len());
-            world.set_drive(k, gait(self.cfg, previous));
+            previous.push((k, self.rng.random_range(0..prims.len())));
         }
-        world.run(hold);
+        world.run_primitives(&previous);
         let mut touched: Vec<bool> = (0..n).map(|k| world.snake(k).touched_wall()).collect();
 
         let starts: Vec<(Pose2, StateId)> = (0..n)
@@ -237,14 +235,18 @@ impl<'a> TerrainSampler<'a> {
             })
             .collect();
         // A snake left without a key (its sector is full) keeps its drive, unrecorded.
-        for (k, a) in measured.iter().enumerate() {
-            if let Some(a) = *a {
-                world.set_drive(k, gait(self.cfg, a));
-            }
-        }
-        world.run(hold);
+        let listed: Vec<(usize, usize)> = measured
+            .iter()
+            .enumerate()
+            .filter_map(|(k, a)| a.map(|a| (k, a)))
+            .collect();
+        let held_from = world.run_primitives(&listed);
         for (k, t) in touched.iter_mut().enumerate() {
             *t |= world.snake(k).touched_wall();
+        }
+        let mut start_of = vec![None; n];
+        for (&(k, _), &pose) in listed.iter().zip(&held_from) {
+            start_of[k] = Some(pose);
         }
 
         for (k, a) in measured.into_iter().enumerate() {
@@ -253,7 +255,8 @@ impl<'a> TerrainSampler<'a> {
                 self.samples.wall_touching += 1;
                 continue;
             }
-            let ((start, state), end) = (starts[k], world.snake(k).pose(world.physics()));
+            let (state, end) = (starts[k].1, world.snake(k).pose(world.physics()));
+            let start = start_of[k].expect("every measured snake is listed");
             let d = start.displacement_to(end, false);
             let next = grid.discretise(cell_m, end);
             let (outcome, saturated) = grid.observe(state, next, d.turn_rad as f64);
@@ -264,14 +267,6 @@ impl<'a> TerrainSampler<'a> {
                 saturated,
             });
         }
-    }
-}
-
-/// The config's gait driving primitive `action`.
-fn gait(cfg: &SimConfig, action: usize) -> Drive {
-    Drive::Gait {
-        gait: cfg.mdp.primitives.gait,
-        primitive: cfg.mdp.primitives.primitives[action],
     }
 }
 

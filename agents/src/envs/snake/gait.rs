@@ -82,6 +82,13 @@ pub struct PrimitiveSet {
     pub gait: GaitParams,
     /// How long each primitive is held, seconds.
     pub duration_s: f64,
+    /// How long each primitive's opening shape (Eq. 1 at `t = 0`) is held before the
+    /// primitive runs, seconds; 0 for none. The chambers (time constant
+    /// `actuation.pressure_tau_s`) then start every primitive from nearly the same pressures,
+    /// whatever the previous primitive left, and the body's relocation is measured from the
+    /// pose at the end of this settle (the previous-action leak of `docs/separability.md`).
+    #[serde(default)]
+    pub settle_s: f64,
     /// The primitives; the action index is the position in this list.
     pub primitives: Vec<MotionPrimitive>,
 }
@@ -96,20 +103,29 @@ impl PrimitiveSet {
         PrimitiveSet {
             gait,
             duration_s,
+            settle_s: 0.0,
             primitives,
         }
     }
 
     /// The default set of 9 primitives: amplitudes {0.4, 0.7, 1.0} x offsets {-0.5, 0, 0.5},
-    /// held for two gait periods each.
+    /// held for two gait periods each, after a settle of 0.3 s: three chamber time constants
+    /// of the default actuation (0.1 s), so the pressures start each primitive within 5% of
+    /// its opening values. Measured (`docs/separability.md`, "Settling before the hold"), the
+    /// settle shrinks the spread of a (terrain, action)'s relocation 2 to 10 times and raises
+    /// the hardest pair's information per random sample 2.4 times, for 15% more simulated
+    /// time per transition.
     pub fn standard() -> Self {
         let gait = GaitParams::default();
-        Self::grid(
-            gait,
-            2.0 / gait.omega_hz,
-            &[0.4, 0.7, 1.0],
-            &[-0.5, 0.0, 0.5],
-        )
+        PrimitiveSet {
+            settle_s: 0.3,
+            ..Self::grid(
+                gait,
+                2.0 / gait.omega_hz,
+                &[0.4, 0.7, 1.0],
+                &[-0.5, 0.0, 0.5],
+            )
+        }
     }
 
     /// Number of actions.

@@ -104,13 +104,19 @@ impl Default for MdpConfig {
 }
 
 impl MdpConfig {
-    /// Rejects an empty action set, a non-positive hold, a start jitter outside `[0, 1]` and
+    /// Rejects an empty action set, a non-positive hold, a settle outside `[0, hold]`, a start jitter outside `[0, 1]` and
     /// cells or headings outside the `nx x ny` grid.
     pub fn validate(&self, grid: SnakeGrid) -> Result<(), ConfigError> {
         let d = self.primitives.duration_s;
         if !(d.is_finite() && d > 0.0) {
             return Err(invalid(format!(
                 "mdp.primitives.duration_s = {d} must be finite and > 0"
+            )));
+        }
+        let settle = self.primitives.settle_s;
+        if !(settle.is_finite() && (0.0..=d).contains(&settle)) {
+            return Err(invalid(format!(
+                "mdp.primitives.settle_s = {settle} must be finite, >= 0 and at most the hold"
             )));
         }
         let j = self.start_jitter;
