@@ -161,7 +161,7 @@ impl MultiSnakeMdp {
         let cfg = self.world.config().clone();
         let prims = &cfg.mdp.primitives;
         let n_actions = prims.len();
-        let mut taken = Vec::with_capacity(self.len());
+        let mut taken: Vec<(usize, usize)> = Vec::with_capacity(self.len());
         for k in 0..self.len() {
             let mut a = actions.get(k).or(actions.last()).copied().unwrap_or(0) as usize;
             if a >= n_actions {
@@ -169,13 +169,13 @@ impl MultiSnakeMdp {
                 self.stats.bad_actions += 1;
                 a = n_actions - 1;
             }
-            taken.push(a);
+            taken.push((k, a));
         }
-        let listed: Vec<(usize, usize)> = taken.iter().copied().enumerate().collect();
-        let start_pose = self.world.run_primitives(&listed);
-        let taken: Vec<ActionId> = taken.into_iter().map(|a| a as ActionId).collect();
-        (0..self.len())
-            .map(|k| self.finish_step(k, taken[k], start_pose[k], &cfg))
+        let start_pose = self.world.run_primitives(&taken);
+        taken
+            .into_iter()
+            .zip(start_pose)
+            .map(|((k, a), start)| self.finish_step(k, a as ActionId, start, &cfg))
             .collect()
     }
 

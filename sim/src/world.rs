@@ -128,25 +128,25 @@ impl SnakeWorld {
     /// listed snake's pose at the start of its hold, which its relocation is measured from;
     /// its wall flag covers the hold. Snakes not listed keep their drives.
     pub fn run_primitives(&mut self, primitives: &[(usize, usize)]) -> Vec<Pose2> {
-        let prims = self.cfg.mdp.primitives.clone();
-        let drive = |a: usize, settle: bool| {
-            let (gait, primitive) = (prims.gait, prims.primitives[a]);
-            if settle {
-                Drive::Settle { gait, primitive }
-            } else {
-                Drive::Gait { gait, primitive }
-            }
-        };
+        let prims = &self.cfg.mdp.primitives;
+        let drives: Vec<(usize, Drive, Drive)> = primitives
+            .iter()
+            .map(|&(k, a)| {
+                let (gait, primitive) = (prims.gait, prims.primitives[a]);
+                let settle = Drive::Settle { gait, primitive };
+                (k, settle, Drive::Gait { gait, primitive })
+            })
+            .collect();
         let (settle, hold) = (self.cfg.steps_per_settle(), self.cfg.steps_per_primitive());
         if settle > 0 {
-            for &(k, a) in primitives {
-                self.snakes[k].set_drive(drive(a, true));
+            for &(k, opening, _) in &drives {
+                self.snakes[k].set_drive(opening);
             }
             self.run(settle);
         }
-        let mut starts = Vec::with_capacity(primitives.len());
-        for &(k, a) in primitives {
-            self.snakes[k].set_drive(drive(a, false));
+        let mut starts = Vec::with_capacity(drives.len());
+        for &(k, _, gait) in &drives {
+            self.snakes[k].set_drive(gait);
             starts.push(self.snakes[k].pose(&self.physics));
         }
         self.run(hold);

@@ -116,6 +116,14 @@ impl VirtualRobot {
         self.probe.clone()
     }
 
+    /// Puts the sim on `drive` unless it is on it already; `restart` starts it again anyway.
+    fn drive(&mut self, drive: Drive, restart: bool) {
+        if restart || self.driving != Some(drive) {
+            self.world.set_drive(0, drive);
+            self.driving = Some(drive);
+        }
+    }
+
     fn steps(&self, period_s: f64) -> usize {
         (period_s / self.world.config().dt_s).round().max(1.0) as usize
     }
@@ -129,19 +137,12 @@ impl Hardware for VirtualRobot {
     fn actuate(&mut self, act: &Actuation, period_s: f64) -> Result<(), HardwareError> {
         self.probe.record(act);
         match *act {
+            // A hold restarts the sim's Eq. 1 clock at its t = 0; a settle has no clock.
             Actuation::Gait { gait, primitive, t } => {
-                let drive = Drive::Gait { gait, primitive };
-                if t == 0.0 || self.driving != Some(drive) {
-                    self.world.set_drive(0, drive);
-                    self.driving = Some(drive);
-                }
+                self.drive(Drive::Gait { gait, primitive }, t == 0.0)
             }
             Actuation::Settle { gait, primitive } => {
-                let drive = Drive::Settle { gait, primitive };
-                if self.driving != Some(drive) {
-                    self.world.set_drive(0, drive);
-                    self.driving = Some(drive);
-                }
+                self.drive(Drive::Settle { gait, primitive }, false)
             }
             Actuation::Vent => {
                 if self.driving.is_some() {

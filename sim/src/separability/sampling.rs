@@ -211,11 +211,8 @@ impl<'a> TerrainSampler<'a> {
         world.run_primitives(&previous);
         let mut touched: Vec<bool> = (0..n).map(|k| world.snake(k).touched_wall()).collect();
 
-        let starts: Vec<(Pose2, StateId)> = (0..n)
-            .map(|k| {
-                let pose = world.snake(k).pose(world.physics());
-                (pose, grid.discretise(cell_m, pose))
-            })
+        let states: Vec<StateId> = (0..n)
+            .map(|k| grid.discretise(cell_m, world.snake(k).pose(world.physics())))
             .collect();
         let mut filled: Vec<[usize; HEADING_SECTORS]> = self
             .samples
@@ -223,9 +220,9 @@ impl<'a> TerrainSampler<'a> {
             .iter()
             .map(|sectors| sectors.each_ref().map(Vec::len))
             .collect();
-        let measured: Vec<Option<usize>> = starts
+        let measured: Vec<Option<usize>> = states
             .iter()
-            .map(|&(_, state)| {
+            .map(|&state| {
                 let sector = grid.decode(state).heading;
                 let action = (0..filled.len()).min_by_key(|&a| filled[a][sector])?;
                 (filled[action][sector] < quota).then(|| {
@@ -244,19 +241,12 @@ impl<'a> TerrainSampler<'a> {
         for (k, t) in touched.iter_mut().enumerate() {
             *t |= world.snake(k).touched_wall();
         }
-        let mut start_of = vec![None; n];
-        for (&(k, _), &pose) in listed.iter().zip(&held_from) {
-            start_of[k] = Some(pose);
-        }
-
-        for (k, a) in measured.into_iter().enumerate() {
-            let Some(action) = a else { continue };
+        for (&(k, action), start) in listed.iter().zip(held_from) {
             if touched[k] {
                 self.samples.wall_touching += 1;
                 continue;
             }
-            let (state, end) = (starts[k].1, world.snake(k).pose(world.physics()));
-            let start = start_of[k].expect("every measured snake is listed");
+            let (state, end) = (states[k], world.snake(k).pose(world.physics()));
             let d = start.displacement_to(end, false);
             let next = grid.discretise(cell_m, end);
             let (outcome, saturated) = grid.observe(state, next, d.turn_rad as f64);

@@ -104,8 +104,8 @@ impl Default for MdpConfig {
 }
 
 impl MdpConfig {
-    /// Rejects an empty action set, a non-positive hold, a settle outside `[0, hold]`, a start jitter outside `[0, 1]` and
-    /// cells or headings outside the `nx x ny` grid.
+    /// Rejects an empty action set, a non-positive hold, a settle outside `[0, hold]`, a
+    /// start jitter outside `[0, 1]` and cells or headings outside the `nx x ny` grid.
     pub fn validate(&self, grid: SnakeGrid) -> Result<(), ConfigError> {
         let d = self.primitives.duration_s;
         if !(d.is_finite() && d > 0.0) {
