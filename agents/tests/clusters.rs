@@ -310,6 +310,23 @@ fn clusters_parse_and_pick_the_learner() {
     let grid = GridWorld::new(GridConfig::default()).unwrap();
     let mut l = AnyLearner::new(kind, grid.spec(), &params, None).unwrap();
     assert_eq!(l.name(), "sc_rmax_auto");
+    // Only `auto` on categorical outcomes probes (Eq. B3); told K and the snake's Gaussian
+    // likelihood do not.
+    let probe = |l: &AnyLearner| match l {
+        AnyLearner::ScRmaxAuto(a) => a.config().types.exploration.probe,
+        AnyLearner::ScRmax(t) => t.config().exploration.probe,
+        _ => unreachable!("an SC-Rmax learner"),
+    };
+    assert!(probe(&l) > 0.0);
+    let told = AnyLearner::new(LearnerKind::ScRmax, grid.spec(), &params, None).unwrap();
+    assert_eq!(probe(&told), 0.0);
+    let gaussian = LearnerParams {
+        likelihood: OutcomeLikelihood::snake(),
+        ..params
+    };
+    let snake_env = agents::envs::snake::SnakeTaskConfig::default().spec();
+    let on_the_snake = AnyLearner::new(kind, &snake_env, &gaussian, None).unwrap();
+    assert_eq!(probe(&on_the_snake), 0.0);
     // Bad input is an error and leaves the counts alone.
     let good = Transition {
         state: 3,
@@ -419,4 +436,54 @@ proptest! {
             prop_assert!(c.sizes().iter().all(|&n| n > 0));
         }
     }
+}
+
+/// `steps` samples of the CRP learner exploring the `n_types`-type grid of `seed` as fig3 runs
+/// it (m = 46), with or without the coherence probe (Eq. B3); returns the final `K` and the
+/// type map's ARI against the truth over the visited states.
+fn auto_on_the_grid(n_types: usize, seed: u64, steps: usize, probe: bool) -> (usize, f64) {
+    let mut grid = GridWorld::new(GridConfig {
+        n_types,
+        seed,
+        ..GridConfig::default()
+    })
+    .unwrap();
+    let mut cfg = ScRmaxAutoConfig::new(46.0, seed);
+    cfg.types.vi = ValueIteration {
+        tolerance: 1e-4,
+        max_sweeps: 10_000,
+    };
+    if !probe {
+        cfg.types.exploration = cfg.types.exploration.without_probe();
+    }
+    let mut l = ScRmaxAuto::new(grid.spec(), cfg).unwrap();
+    l.update();
+    for _ in 0..steps {
+        let a = l.policy()[grid.state() as usize];
+        l.observe(&grid.step(a).transition, 1.0).unwrap();
+        l.update();
+    }
+    let visited: Vec<usize> = grid
+        .eval_states()
+        .into_iter()
+        .filter(|&s| (0..4).any(|a| l.counts().visits(s, a) > 0.0))
+        .collect();
+    let pick = |t: &[u32]| visited.iter().map(|&s| t[s]).collect::<Vec<u32>>();
+    let ari = adjusted_rand_index(&pick(&l.types()), &pick(grid.true_types()));
+    (l.n_types(), ari)
+}
+
+#[test]
+fn the_coherence_probe_lets_auto_tell_the_close_terrains_of_the_8_type_grid_apart() {
+    // fig3 --types 8 --clusters auto --steps 20000, seeds 0 to 9: K = 8 on 4 seeds without the
+    // probe, on 10 with it (docs/exploration.md, "The coherence probe"). Seed 0 is one of
+    // the six where two close terrains stay merged without it.
+    let (k_without, ari_without) = auto_on_the_grid(8, 0, 20_000, false);
+    let (k_with, ari_with) = auto_on_the_grid(8, 0, 20_000, true);
+    assert_eq!(k_without, 7, "ARI {ari_without}");
+    assert_eq!(k_with, 8, "ARI {ari_with}");
+    assert!(
+        ari_with > ari_without + 0.05,
+        "ARI {ari_with} with the probe, {ari_without} without"
+    );
 }

@@ -10,7 +10,7 @@ use common::short_run;
 fn exploring_on_the_model_reaches_model_precision_and_the_policy_sooner() {
     // fig3 --seeds 20 (measured every 50 samples): model-bonus reaches model precision in
     // 1,100-2,000 samples on every seed, and the policy in 2,150-3,250 on every seed but
-    // seed 10 (8,600; docs/exploration.md, Eq. S); rmax-state, which has no neighbour
+    // seed 10 (8,600; docs/exploration_log.md, Eq. S); rmax-state, which has no neighbour
     // coupling, needs 3,800-4,000 samples on seeds 0, 2 and 3 and 17,600 on seed 1 for
     // model precision.
     // Measured every 500 samples here, so 3,000 and 5,000 leave a margin of a measure or two.

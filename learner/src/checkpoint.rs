@@ -34,8 +34,9 @@ use std::path::{Path, PathBuf};
 /// counters carry `key_mismatch`; 5: magic, CRC and the agent configuration; 6: bounded
 /// worker books, with retired runs and the `worker_cap` and `run_cap` counters; and the
 /// learner's epoch; 7: SC-Rmax's neighbour coupling, Eq. S, and its sites' neighbours; 8:
-/// the CRP learner holds an SC-Rmax fit at the CRP's `K`).
-pub const CHECKPOINT_FORMAT: u32 = 8;
+/// the CRP learner holds an SC-Rmax fit at the CRP's `K`; 9: the exploration carries the
+/// coherence probe, Eq. B3).
+pub const CHECKPOINT_FORMAT: u32 = 9;
 /// The first bytes of a checkpoint file.
 const MAGIC: &[u8; 4] = b"SNKC";
 /// Magic, format and CRC.

@@ -9,7 +9,7 @@
 //!
 //! The samples each needs to reach model precision are what the learner's inference costs
 //! when travel is free. They are references, not lower bounds: a cleverer allocation can
-//! do better still (`docs/exploration.md`).
+//! do better still (`docs/exploration_log.md`).
 
 use crate::envs::{Environment, GridConfig};
 use crate::experiment::run::start_grid;

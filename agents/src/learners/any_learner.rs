@@ -167,7 +167,7 @@ impl AnyLearner {
             LearnerKind::ScRmaxAuto => {
                 let defaults = ScRmaxAutoConfig::new(p.m, p.seed);
                 let cfg = ScRmaxAutoConfig {
-                    types: sc_rmax_config(p, 1),
+                    types: sc_rmax_config(p, 1).probing(),
                     ..defaults
                 }
                 .with_likelihood(p.likelihood);

@@ -13,6 +13,7 @@
 //!      = 0                                   if s is not identified and n_s >= N_id
 //!      = B max(floor, 1 - ident_s)           if s is not identified  (Eq. B1)
 //!      = B                                   if N_{k* a} < m         (Eq. B2)
+//!      = B probe                             if n_sa < N_probe       (Eq. B3)
 //!      = 0                                   otherwise
 //! ```
 //!
@@ -23,6 +24,16 @@
 //! itself spends on it; the second bounds each state's identification visits by `N_id`
 //! (`identification_budget`), so a state the test cannot settle does not keep calling the
 //! agent back.
+//!
+//! Eq. B3 is the **coherence probe**: an identified state whose type already knows action
+//! `a` still earns a small bonus until it has tried `a` itself `N_probe` times
+//! (`probe_visits`). A type is fitted from the pooled samples of its members, and the route
+//! to the goal samples a few actions in a few members over and over; a terrain whose members
+//! were identified on other actions than the ones it differs in then hides in a close type
+//! for good, since nothing sends the agent back to test it. The probe gives every member a
+//! few samples of every action, so that the clustering can see the disagreement. It is small
+//! (`probe` of `B`), so Eq. B1 and B2 come first, and it pays for at most `S A N_probe`
+//! steps.
 //!
 //! In `model-bonus` an identified state stays identified while its most likely type stays the
 //! same and a new type stays less likely than not (`novelty_s <= 1/2`): the types drift a
@@ -104,6 +115,10 @@ pub struct Exploration {
     /// Eq. B1 pays only while the state has fewer samples than this, `N_id`: the bound on
     /// each state's identification visits.
     pub identification_budget: f64,
+    /// Eq. B3's bonus in units of `B`: the coherence probe (0, the default, turns it off).
+    pub probe: f64,
+    /// Eq. B3 pays while the pair has fewer own samples than this, `N_probe`.
+    pub probe_visits: f64,
 }
 
 impl Exploration {
@@ -111,7 +126,8 @@ impl Exploration {
     /// complement of SC-Rmax's `tau = 0.9`), `delta = 0.1` (half of fig3's model precision,
     /// so duplicate types that agree within it cannot hold a state unidentified), and an
     /// identification budget of 8 samples a state (issue 12: about 5 samples identify a
-    /// state among the grid's laws; `docs/exploration.md` gives the sweep).
+    /// state among the grid's laws; `docs/exploration.md` gives the sweep), and no
+    /// coherence probe (Eq. B3; [`Self::probing`] turns it on).
     pub fn new(mode: ExplorationMode) -> Self {
         Exploration {
             mode,
@@ -120,7 +136,28 @@ impl Exploration {
             novelty_threshold: 0.1,
             spread_threshold: 0.1,
             identification_budget: 8.0,
+            probe: 0.0,
+            probe_visits: PROBE_VISITS,
         }
+    }
+
+    /// The same rule with the coherence probe of Eq. B3 at its default, `0.1 B` until a
+    /// pair's own `N_probe = 10` visits. 10 is the fewest visits at which the empirical law
+    /// of a pair over the grid's `H = 5` outcomes is expected to lie within the known-ness
+    /// accuracy `epsilon = 0.5` of the truth in L1, for the least favourable (uniform) law:
+    /// `E |p_hat - p|_1 ~ sqrt(2 (H - 1) / (pi N)) = 0.50` at `N = 10`; `m = 46` makes the
+    /// same hold with probability 0.9. A probe of 0.1 B ranks below every Eq. B1 and B2
+    /// bonus (at least `floor B = 0.2 B`).
+    pub fn probing(self) -> Self {
+        Exploration {
+            probe: PROBE,
+            ..self
+        }
+    }
+
+    /// The same rule without the coherence probe.
+    pub fn without_probe(self) -> Self {
+        Exploration { probe: 0.0, ..self }
     }
 
     /// Checks the thresholds.
@@ -131,12 +168,14 @@ impl Exploration {
             && (0.0..=1.0).contains(&self.novelty_threshold)
             && self.spread_threshold.is_finite()
             && self.spread_threshold >= 0.0
-            && self.identification_budget >= 0.0;
+            && self.identification_budget >= 0.0
+            && (0.0..=1.0).contains(&self.probe)
+            && self.probe_visits >= 0.0;
         if ok {
             Ok(())
         } else {
             Err(format!(
-                "exploration needs a finite bonus >= 0, floor and novelty threshold in [0, 1] and spread threshold >= 0 (got {self:?})"
+                "exploration needs a finite bonus >= 0, floor and novelty threshold in [0, 1] and spread threshold >= 0, a probe in [0, 1] and probe visits >= 0 (got {self:?})"
             ))
         }
     }
@@ -172,6 +211,11 @@ impl Exploration {
     }
 }
 
+/// Eq. B3's default bonus, in units of `B`.
+const PROBE: f64 = 0.1;
+/// Eq. B3's default `N_probe`.
+const PROBE_VISITS: f64 = 10.0;
+
 /// A state's identification, held between updates for the hysteresis of the module docs.
 pub const NOT_IDENTIFIED: u32 = u32::MAX;
 
@@ -189,6 +233,13 @@ pub struct ExplorationRule {
 }
 
 impl ExplorationRule {
+    /// Whether this rule has the coherence probe (Eq. B3). The probe opens only once no
+    /// visited state earns an Eq. B1 or B2 bonus: identification and the type-action models
+    /// come first, the test of whether each type is one type after them.
+    pub fn probes(&self) -> bool {
+        self.exploration.mode == ExplorationMode::ModelBonus && self.exploration.probe > 0.0
+    }
+
     /// Whether the state's type is identified ([`Exploration::identified`]).
     pub fn identified(&self, e: &TypeEvidence) -> bool {
         self.exploration.identified(e, self.tau)
@@ -210,13 +261,14 @@ impl ExplorationRule {
     /// `[n_sa >= m]`, the pairs Rmax would know) and the bonus `b_sa` (module docs; 0 in
     /// `rmax-state`) of one pair, from its state's evidence, `identified` (from
     /// [`Self::identify`]), the state's samples `n_s`, the pair's own visits `n_sa` and its
-    /// type's `N_{k* a}`.
+    /// type's `N_{k* a}`; Eq. B3 only when `probing` (see [`Self::probes`]).
     pub fn pair(
         &self,
         e: &TypeEvidence,
         identified: bool,
         (state_samples, own_visits): (f64, f64),
         type_visits: f64,
+        probing: bool,
     ) -> (f64, f64) {
         let rmax_state = self.exploration.mode == ExplorationMode::RmaxState;
         let type_known = type_visits >= self.m;
@@ -234,6 +286,8 @@ impl ExplorationRule {
             self.bonus * self.exploration.floor.max(factor)
         } else if !type_known {
             self.bonus
+        } else if probing && own_visits < self.exploration.probe_visits {
+            self.bonus * self.exploration.probe
         } else {
             0.0
         };
@@ -280,21 +334,39 @@ mod tests {
         let rule = Exploration::new(ExplorationMode::ModelBonus).rule(0.9, 10.0, 2.0);
         // Unidentified (conf 0.4): B max(0.2, 0.6) = 1.2 on every pair under m own visits.
         let e = evidence(0.4, 0.05, 0.5);
-        assert_eq!(rule.pair(&e, false, (0.0, 0.0), 50.0), (0.0, 1.2));
-        assert_eq!(rule.pair(&e, false, (7.0, 7.0), 50.0), (0.0, 1.2));
-        assert_eq!(rule.pair(&e, false, (10.0, 10.0), 50.0), (1.0, 0.0));
+        assert_eq!(rule.pair(&e, false, (0.0, 0.0), 50.0, false), (0.0, 1.2));
+        assert_eq!(rule.pair(&e, false, (7.0, 7.0), 50.0, false), (0.0, 1.2));
+        assert_eq!(rule.pair(&e, false, (10.0, 10.0), 50.0, false), (1.0, 0.0));
         // Past the identification budget (8 samples of the state) Eq. B1 stops paying.
-        assert_eq!(rule.pair(&e, false, (8.0, 2.0), 50.0), (0.0, 0.0));
+        assert_eq!(rule.pair(&e, false, (8.0, 2.0), 50.0, false), (0.0, 0.0));
         // Nearly identified: the floor, 0.2 B.
-        let (_, b) = rule.pair(&evidence(0.89, 0.0, 0.5), false, (0.0, 0.0), 50.0);
+        let (_, b) = rule.pair(&evidence(0.89, 0.0, 0.5), false, (0.0, 0.0), 50.0, false);
         assert!((b - 0.4).abs() < 1e-12, "{b}");
         // Identified: B where the type-action model is unfinished, 0 where it is known.
         let e = evidence(0.95, 0.0, 0.0);
-        assert_eq!(rule.pair(&e, true, (0.0, 0.0), 50.0), (1.0, 0.0));
-        assert_eq!(rule.pair(&e, true, (0.0, 0.0), 9.0), (0.0, 2.0));
+        assert_eq!(rule.pair(&e, true, (0.0, 0.0), 50.0, false), (1.0, 0.0));
+        assert_eq!(rule.pair(&e, true, (0.0, 0.0), 9.0, false), (0.0, 2.0));
+        // The default rule has no probe, even in the probing phase.
+        assert!(!rule.probes());
+        assert_eq!(rule.pair(&e, true, (0.0, 0.0), 50.0, true), (1.0, 0.0));
+        // With the coherence probe (Eq. B3), in the probing phase: 0.1 B on a known
+        // type-action model, until the pair's own N_probe = 10 visits.
+        let probing = Exploration::new(ExplorationMode::ModelBonus)
+            .probing()
+            .rule(0.9, 46.0, 2.0);
+        assert!(probing.probes());
+        let (known, b) = probing.pair(&e, true, (20.0, 9.0), 50.0, true);
+        assert!(known == 1.0 && (b - 0.2).abs() < 1e-12, "{b}");
+        assert_eq!(probing.pair(&e, true, (20.0, 10.0), 50.0, true), (1.0, 0.0));
+        // Outside the probing phase it does not pay, and it never replaces Eq. B2.
+        assert_eq!(probing.pair(&e, true, (20.0, 9.0), 50.0, false), (1.0, 0.0));
+        assert_eq!(probing.pair(&e, true, (0.0, 0.0), 9.0, true), (0.0, 2.0));
+        // The paper's backup never probes.
+        let paper = Exploration::new(ExplorationMode::RmaxState).probing();
+        assert!(!paper.rule(0.9, 46.0, 2.0).probes());
         // The paper's backup has no bonus at all, and its own counts do not make a pair known.
         let paper = Exploration::new(ExplorationMode::RmaxState).rule(0.9, 10.0, 2.0);
-        assert_eq!(paper.pair(&e, false, (50.0, 50.0), 0.0), (0.0, 0.0));
+        assert_eq!(paper.pair(&e, false, (50.0, 50.0), 0.0, false), (0.0, 0.0));
         let (known, bonus) = ([0.0; 3], [0.0; 3]);
         let paper_mode = Exploration::new(ExplorationMode::RmaxState);
         assert_eq!(paper_mode.optimism(&known, &bonus).bonus, None);
@@ -331,6 +403,12 @@ mod tests {
         assert!("greedy".parse::<ExplorationMode>().is_err());
         assert!(Exploration {
             floor: 1.5,
+            ..Exploration::default()
+        }
+        .validate()
+        .is_err());
+        assert!(Exploration {
+            probe: -0.1,
             ..Exploration::default()
         }
         .validate()

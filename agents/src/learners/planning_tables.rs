@@ -55,23 +55,29 @@ impl PlanningTables {
 
     /// Judges state `s` from its evidence `e` and most likely type `k_map`: whether it is
     /// identified (with the hysteresis), then `c_sa` and `b_sa` of each of its pairs
-    /// ([`ExplorationRule::pair`]; `type_visits[a]` is `N_{k_map a}`).
+    /// ([`ExplorationRule::pair`]; `type_visits[a]` is `N_{k_map a}`; Eq. B3 only when
+    /// `probing`). Returns whether `s` has samples and one of its pairs earns a bonus, which
+    /// outside the probing phase is an Eq. B1 or B2 bonus. Judging a state twice gives the
+    /// same identification.
     pub fn judge_state(
         &mut self,
         rule: &ExplorationRule,
         s: usize,
-        e: &TypeEvidence,
-        k_map: u32,
+        (e, k_map): (&TypeEvidence, u32),
         counts: &CountTable,
         type_visits: &[f64],
-    ) {
+        probing: bool,
+    ) -> bool {
         let identified = rule.identify(e, k_map, &mut self.identified_as[s]);
         let n_s = state_total(counts, s);
+        let mut earns = false;
         for (a, &n_ka) in type_visits.iter().enumerate() {
             let sa = s * self.spec.n_actions + a;
             let visits = (n_s, counts.visits(s, a));
-            (self.known[sa], self.bonus[sa]) = rule.pair(e, identified, visits, n_ka);
+            (self.known[sa], self.bonus[sa]) = rule.pair(e, identified, visits, n_ka, probing);
+            earns |= self.bonus[sa] > 0.0;
         }
+        n_s > 0.0 && earns
     }
 
     /// Re-plans on the tables with the optimism of `exploration`.

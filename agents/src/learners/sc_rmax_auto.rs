@@ -35,6 +35,16 @@
 //!    partition ([`ScRmax::refit_from_partition`]).
 //! 6. SC-Rmax's own update: a damped EM sweep, its restart test, the model and the plan.
 //!
+//! ## Why `auto` probes (Eq. B3)
+//! The CRP opens a type only when the data pay for it. Two close terrains, sampled on
+//! different actions (one on the goal route's action, the other on everything else), never
+//! do: their merged type knows every action, so told K's exploration never sends the agent
+//! back to try the route's action on the other terrain's states. `auto` therefore explores
+//! with the coherence probe ([`crate::learners::Exploration::probing`]): every identified
+//! state tries each action a few times itself. On the 8-type grid that takes `K` from 7 to 8
+//! on the seeds where it was 7 (`docs/exploration.md`, "The coherence probe"). Told `K`
+//! does without it: it cannot change `K`, and the probe delays its policy.
+//!
 //! ## Hyperparameters (defaults chosen on principle, not tuned; `fig3 --k-sweep` measures them)
 //! - `alpha = 1`, `beta = 0.5`: see [`CrpConfig`]. Both enter a decision as a constant against
 //!   log-likelihood ratios that grow with the samples of a site, so they govern only sites
@@ -73,11 +83,12 @@ pub struct ScRmaxAutoConfig {
 
 impl ScRmaxAutoConfig {
     /// Defaults for threshold `m` and seed `seed`: told K's SC-Rmax defaults
-    /// ([`ScRmaxConfig::new`]), the CRP defaults of [`CrpConfig`], a full sweep every 20
+    /// ([`ScRmaxConfig::new`]) with the coherence probe ([`ScRmaxConfig::probing`]; module
+    /// docs), the CRP defaults of [`CrpConfig`], a full sweep every 20
     /// updates and a split/merge test every 100 (SC-Rmax's restart period).
     pub fn new(m: f64, seed: u64) -> Self {
         ScRmaxAutoConfig {
-            types: ScRmaxConfig::new(1, m, seed),
+            types: ScRmaxConfig::new(1, m, seed).probing(),
             crp: CrpConfig::default(),
             full_sweep_every: 20,
             split_merge_every: 100,

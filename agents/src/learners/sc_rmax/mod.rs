@@ -164,15 +164,37 @@ impl ScRmaxConfig {
     /// - It plans on each site's own membership, without Eq. S. On the snake the coupling
     ///   cut told K's final type-map ARI on the seeded-23 layout from 0.94 to 0.62 (`sim
     ///   --bin snake-types`, `docs/snake_types.md`).
+    /// - It has no coherence probe (Eq. B3): its `N_probe` was derived for, and measured on,
+    ///   the grid's categorical outcomes only.
     pub fn with_likelihood(self, likelihood: OutcomeLikelihood) -> Self {
-        let (restart_tries, neighbour_coupling) = match likelihood {
-            OutcomeLikelihood::Categorical => (self.restart_tries, self.neighbour_coupling),
-            OutcomeLikelihood::Gaussian(_) => (8, 0.0),
+        let (restart_tries, neighbour_coupling, exploration) = match likelihood {
+            OutcomeLikelihood::Categorical => (
+                self.restart_tries,
+                self.neighbour_coupling,
+                self.exploration,
+            ),
+            OutcomeLikelihood::Gaussian(_) => (8, 0.0, self.exploration.without_probe()),
         };
         ScRmaxConfig {
             likelihood,
             restart_tries,
             neighbour_coupling,
+            exploration,
+            ..self
+        }
+    }
+
+    /// The same configuration with the coherence probe of Eq. B3 on
+    /// ([`Exploration::probing`]): how `auto` gathers the evidence to tell close types apart.
+    /// The Gaussian likelihood keeps no probe ([`Self::with_likelihood`]), whichever of the
+    /// two is applied first.
+    pub fn probing(self) -> Self {
+        let exploration = match self.likelihood {
+            OutcomeLikelihood::Categorical => self.exploration.probing(),
+            OutcomeLikelihood::Gaussian(_) => self.exploration,
+        };
+        ScRmaxConfig {
+            exploration,
             ..self
         }
     }

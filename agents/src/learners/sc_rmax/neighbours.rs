@@ -13,7 +13,7 @@
 //! neighbouring sites. Only the planning law reads `lambda~`. The E-step, the M-step and every
 //! piece of a site's [`crate::learners::TypeEvidence`] read the site's own `lambda`, so a site
 //! whose neighbours vote for a type stays unidentified, and keeps its bonus, until its own data
-//! agree (`docs/exploration.md`: the same prior inside the E-step stopped the sampling and
+//! agree (`docs/exploration_log.md`: the same prior inside the E-step stopped the sampling and
 //! made model precision worse).
 
 use crate::model::{EnvSpec, Sites};

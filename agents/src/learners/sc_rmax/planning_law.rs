@@ -63,18 +63,28 @@ impl ScRmax {
             let e = &mut self.evidence[g];
             e.spread = e.spread.max(spread);
         }
-        for s in 0..spec.n_states {
-            let (g, f) = (self.sites.site(s), self.sites.frame(s));
-            let k_map = argmax(&self.lambda[g * kk..(g + 1) * kk]) as usize;
-            let i = self.kfa(k_map, f, 0);
-            self.tables.judge_state(
-                &rule,
-                s,
-                &self.evidence[g],
-                k_map as u32,
-                &self.counts,
-                &self.effective[i..i + na],
-            );
+        // Eq. B3 opens once no visited state earns Eq. B1 or B2: a second pass then judges
+        // every state again with the probe.
+        let mut probing = false;
+        loop {
+            let mut phase_one_open = false;
+            for s in 0..spec.n_states {
+                let (g, f) = (self.sites.site(s), self.sites.frame(s));
+                let k_map = argmax(&self.lambda[g * kk..(g + 1) * kk]) as usize;
+                let i = self.kfa(k_map, f, 0);
+                phase_one_open |= self.tables.judge_state(
+                    &rule,
+                    s,
+                    (&self.evidence[g], k_map as u32),
+                    &self.counts,
+                    &self.effective[i..i + na],
+                    probing,
+                );
+            }
+            if probing || phase_one_open || !rule.probes() {
+                break;
+            }
+            probing = true;
         }
     }
 }
