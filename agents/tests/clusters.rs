@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::short_run;
+use common::{grid_params, grid_run, short_run};
 
 use agents::clustering::{CrpClustering, CrpConfig, UNASSIGNED};
 use agents::envs::categorical;
@@ -296,6 +296,7 @@ fn clusters_parse_and_pick_the_learner() {
         seed: 0,
         exploration: ExplorationMode::default(),
         likelihood: OutcomeLikelihood::Categorical,
+        probe: true,
         vi: ValueIteration::default(),
     };
     let (kind, p) = Clusters::Fixed(7).sc_rmax(params);
@@ -318,6 +319,12 @@ fn clusters_parse_and_pick_the_learner() {
         _ => unreachable!("an SC-Rmax learner"),
     };
     assert!(probe(&l) > 0.0);
+    let unprobed = LearnerParams {
+        probe: false,
+        ..params
+    };
+    let auto_unprobed = AnyLearner::new(kind, grid.spec(), &unprobed, None).unwrap();
+    assert_eq!(probe(&auto_unprobed), 0.0);
     let told = AnyLearner::new(LearnerKind::ScRmax, grid.spec(), &params, None).unwrap();
     assert_eq!(probe(&told), 0.0);
     let gaussian = LearnerParams {
@@ -439,38 +446,20 @@ proptest! {
 }
 
 /// `steps` samples of the CRP learner exploring the `n_types`-type grid of `seed` as fig3 runs
-/// it (m = 46), with or without the coherence probe (Eq. B3); returns the final `K` and the
-/// type map's ARI against the truth over the visited states.
+/// it, with or without the coherence probe (Eq. B3); returns the final `K` and the type map's
+/// ARI against the truth over the visited states.
 fn auto_on_the_grid(n_types: usize, seed: u64, steps: usize, probe: bool) -> (usize, f64) {
-    let mut grid = GridWorld::new(GridConfig {
+    let grid = GridConfig {
         n_types,
         seed,
         ..GridConfig::default()
-    })
-    .unwrap();
-    let mut cfg = ScRmaxAutoConfig::new(46.0, seed);
-    cfg.types.vi = ValueIteration {
-        tolerance: 1e-4,
-        max_sweeps: 10_000,
     };
-    if !probe {
-        cfg.types.exploration = cfg.types.exploration.without_probe();
-    }
-    let mut l = ScRmaxAuto::new(grid.spec(), cfg).unwrap();
-    l.update();
-    for _ in 0..steps {
-        let a = l.policy()[grid.state() as usize];
-        l.observe(&grid.step(a).transition, 1.0).unwrap();
-        l.update();
-    }
-    let visited: Vec<usize> = grid
-        .eval_states()
-        .into_iter()
-        .filter(|&s| (0..4).any(|a| l.counts().visits(s, a) > 0.0))
-        .collect();
-    let pick = |t: &[u32]| visited.iter().map(|&s| t[s]).collect::<Vec<u32>>();
-    let ari = adjusted_rand_index(&pick(&l.types()), &pick(grid.true_types()));
-    (l.n_types(), ari)
+    let params = LearnerParams {
+        probe,
+        ..grid_params(seed, ExplorationMode::ModelBonus)
+    };
+    let trace = grid_run(LearnerKind::ScRmaxAuto, grid, steps, params);
+    (trace.final_n_types, trace.final_type_ari)
 }
 
 #[test]

@@ -150,6 +150,7 @@ fn bad_input_is_a_typed_error_and_touches_nothing() {
         seed: 0,
         exploration: ExplorationMode::default(),
         likelihood: OutcomeLikelihood::Categorical,
+        probe: true,
         vi: ValueIteration::default(),
     };
     for kind in LearnerKind::ALL {

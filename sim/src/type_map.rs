@@ -239,6 +239,7 @@ pub fn run(
         seed,
         exploration: ExplorationMode::default(),
         likelihood,
+        probe: true,
         vi: ValueIteration::default(),
     };
     let headings = spec.sites.n_frames();

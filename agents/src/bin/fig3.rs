@@ -58,6 +58,11 @@ struct Args {
     /// fictitious R_max state). Rmax and the oracle are the standard algorithms either way.
     #[arg(long, default_value_t = ExplorationMode::ModelBonus)]
     exploration: ExplorationMode,
+    /// `auto` without the coherence probe (Eq. B3): its policy settles thousands of samples
+    /// sooner, but two close terrains may stay one type (docs/exploration.md). Told K never
+    /// probes.
+    #[arg(long)]
+    no_probe: bool,
     /// Run the K-sweep instead: grids with --k-values true types, learners not told, comparing
     /// auto, K = true, K too small, K too large, Rmax and the oracle. Writes k_sweep.{json,csv,svg}.
     #[arg(long)]
@@ -119,6 +124,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         seed: 0,
         exploration: args.exploration,
         likelihood: OutcomeLikelihood::Categorical,
+        probe: !args.no_probe,
         vi: VI,
     };
     let (sc_kind, sc_params) = args
@@ -351,6 +357,7 @@ fn summarise(
         "threshold_rule": "first evaluation after which the measure stays within the threshold to the end of the run; censored at `steps` if never",
         "eval_every": args.eval_every,
         "sc_rmax_exploration": args.exploration.name(),
+        "auto_probes": !args.no_probe,
         "intervals": format!("percentile bootstrap over seeds, {BOOTSTRAP_RESAMPLES} resamples; ratios resample the same seeds for both sides"),
         "learners": learners,
         "sc_rmax_learner": kinds[1].name(),

@@ -144,6 +144,7 @@ mod tests {
                 seed: 0,
                 exploration: ExplorationMode::ModelBonus,
                 likelihood: OutcomeLikelihood::Categorical,
+                probe: true,
                 vi: ValueIteration::default(),
             },
         }

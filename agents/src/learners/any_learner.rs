@@ -76,6 +76,10 @@ pub struct LearnerParams {
     pub exploration: ExplorationMode,
     /// Which data tell SC-Rmax's types apart (told `K` and `auto`).
     pub likelihood: OutcomeLikelihood,
+    /// Whether `auto` runs the coherence probe (Eq. B3, on categorical outcomes only): it
+    /// tells close terrains apart at the cost of a later policy (`docs/exploration.md`).
+    /// Told `K` never probes, since it cannot change `K`.
+    pub probe: bool,
     /// Planning stopping rule.
     pub vi: ValueIteration,
 }
@@ -166,8 +170,9 @@ impl AnyLearner {
             }
             LearnerKind::ScRmaxAuto => {
                 let defaults = ScRmaxAutoConfig::new(p.m, p.seed);
+                let types = sc_rmax_config(p, 1);
                 let cfg = ScRmaxAutoConfig {
-                    types: sc_rmax_config(p, 1).probing(),
+                    types: if p.probe { types.probing() } else { types },
                     ..defaults
                 }
                 .with_likelihood(p.likelihood);

@@ -78,6 +78,11 @@ pub struct EnvSpec {
     pub task: Task,
     /// Which states share a latent type ([`Sites::per_state`] unless the environment says).
     pub sites: Sites,
+    /// A digest of what the actions and outcomes mean beyond `ram`: on the snake, the motion
+    /// primitives, their hold and settle, the cell size and the on-cell rule. Two fleets whose
+    /// tables agree but whose primitives differ gather data that must not mix. 0 where the
+    /// tables say it all (the grid).
+    pub action_semantics: u64,
 }
 
 impl EnvSpec {
@@ -89,7 +94,16 @@ impl EnvSpec {
             sites: Sites::per_state(ram.spec().n_states),
             ram,
             task,
+            action_semantics: 0,
         })
+    }
+
+    /// The same spec with the action-semantics digest `digest` ([`Self::action_semantics`]).
+    pub fn with_action_semantics(self, digest: u64) -> Self {
+        EnvSpec {
+            action_semantics: digest,
+            ..self
+        }
     }
 
     /// The same spec with states grouped into `sites` (one per state).
@@ -104,7 +118,8 @@ impl EnvSpec {
         Ok(self)
     }
 
-    /// A stable 64-bit hash of the name, the tables, the task and the sites (when they group states).
+    /// A stable 64-bit hash of the name, the tables, the task, the sites (when they group
+    /// states) and the action semantics (when not 0).
     pub fn fingerprint(&self) -> u64 {
         let mut h = Fnv1a::default();
         h.write(self.name.as_bytes());
@@ -126,6 +141,9 @@ impl EnvSpec {
                 h.write(&(self.sites.site(s) as u32).to_le_bytes());
                 h.write(&[self.sites.frame(s) as u8]);
             }
+        }
+        if self.action_semantics != 0 {
+            h.write(&self.action_semantics.to_le_bytes());
         }
         h.finish()
     }

@@ -78,6 +78,7 @@ pub async fn run(mut args: LearnerArgs) -> anyhow::Result<LearnerSummary> {
         seed: args.agent_seed,
         exploration: args.exploration,
         likelihood: args.env.env.outcome_likelihood(),
+        probe: true,
         vi: ValueIteration {
             tolerance: args.vi_tolerance,
             ..ValueIteration::default()

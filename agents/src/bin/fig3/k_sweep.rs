@@ -92,6 +92,7 @@ pub fn run(args: &Args, m: f64) -> Result<(), Box<dyn std::error::Error>> {
                     seed,
                     exploration: args.exploration,
                     likelihood: OutcomeLikelihood::Categorical,
+                    probe: !args.no_probe,
                     vi: VI,
                 };
                 let clusters = arm.learner(true_k).ok();
@@ -312,6 +313,8 @@ fn summarise(args: &Args, m: f64, runs: &[Run]) -> Value {
         "epsilon_model": args.epsilon_model,
         "epsilon_policy": args.epsilon_policy,
         "eval_every": args.eval_every,
+        "sc_rmax_exploration": args.exploration.name(),
+        "auto_probes": !args.no_probe,
         "threshold_rule": "first evaluation after which the measure stays within the threshold to the end of the run; censored at `steps` if never",
         "cases": cases,
         "bars": {

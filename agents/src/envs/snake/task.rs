@@ -7,6 +7,7 @@
 use super::gait::PrimitiveSet;
 use super::geometry::{CellState, Pose2, SnakeGrid, HEADING_SECTORS};
 use super::on_cell::OnCellRule;
+use crate::hash::Fnv1a;
 use crate::model::{EnvSpec, StateId, Task};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -244,9 +245,10 @@ impl SnakeTaskConfig {
     }
 
     /// The environment spec of the snake MDP: the name `snake-NXxNY`, `eta` over the grid and
-    /// the task (goal cells terminal, hazards and goals rewarded on entry, a step cost), and
-    /// the cells as sites with the heading as frame ([`SnakeGrid::sites`]). The
-    /// terrain layout stays hidden: every layout of one grid shares one environment-spec hash.
+    /// the task (goal cells terminal, hazards and goals rewarded on entry, a step cost), the
+    /// cells as sites with the heading as frame ([`SnakeGrid::sites`]), and the action
+    /// semantics ([`Self::action_semantics`]). The terrain layout and the physics stay
+    /// hidden: every layout of one grid, and the real robot, share one environment-spec hash.
     pub fn spec(&self) -> EnvSpec {
         let grid = self.grid;
         let m = &self.mdp;
@@ -279,6 +281,17 @@ impl SnakeTaskConfig {
         EnvSpec::new(name, grid.ram(m.primitives.len()), task)
             .and_then(|spec| spec.with_sites(grid.sites()))
             .expect("a validated config gives a valid task")
+            .with_action_semantics(self.action_semantics())
+    }
+
+    /// FNV-1a of the JSON of the cell size, the primitive set (gait, hold, settle, every
+    /// `(A, phi)`) and the on-cell rule: what a transition's action and outcome mean. Never 0.
+    pub fn action_semantics(&self) -> u64 {
+        let what = (self.cell_m, &self.mdp.primitives, &self.mdp.on_cell);
+        let json = serde_json::to_vec(&what).expect("numbers and lists serialise");
+        let mut h = Fnv1a::default();
+        h.write(&json);
+        h.finish().max(1)
     }
 }
 
@@ -325,6 +338,46 @@ mod tests {
                 ),
                 "{bad}"
             );
+        }
+    }
+
+    #[test]
+    fn the_spec_hash_covers_what_an_action_means_and_not_the_terrain() {
+        let base = r#"{"terrain": {"layout": {"seeded": {"seed": 1, "patches": 2}}}}"#;
+        let hash = |json: &str| {
+            SnakeTaskConfig::from_json(json)
+                .unwrap()
+                .spec()
+                .fingerprint()
+        };
+        let reference = hash(base);
+        // Another terrain layout and other physics: the same fleet, as sim and the real
+        // robot are.
+        let same =
+            r#"{"dt_s": 0.004, "terrain": {"layout": {"seeded": {"seed": 9, "patches": 5}}}}"#;
+        assert_eq!(hash(same), reference);
+        // The same tables, but other actions or outcomes: another environment.
+        let mut primitives = serde_json::to_value(PrimitiveSet::standard()).unwrap();
+        primitives["duration_s"] = serde_json::json!(3.0);
+        let longer_hold = serde_json::json!({ "mdp": { "primitives": primitives } }).to_string();
+        let mut primitives = serde_json::to_value(PrimitiveSet::standard()).unwrap();
+        primitives["primitives"][0]["amplitude"] = serde_json::json!(0.5);
+        let other_amplitude =
+            serde_json::json!({ "mdp": { "primitives": primitives } }).to_string();
+        let other_rule = r#"{"mdp": {"on_cell": {"min_share": 0.8}}}"#.to_owned();
+        for other in [
+            longer_hold,
+            other_amplitude,
+            other_rule,
+            r#"{"terrain": {"cell_m": 0.5}}"#.to_owned(),
+        ] {
+            let t = SnakeTaskConfig::from_json(&other).unwrap();
+            assert_eq!(
+                t.spec().ram,
+                SnakeTaskConfig::default().spec().ram,
+                "{other}"
+            );
+            assert_ne!(t.spec().fingerprint(), reference, "{other}");
         }
     }
 }

@@ -97,6 +97,12 @@ pub enum OutcomeLikelihood {
 }
 
 impl OutcomeLikelihood {
+    /// Whether SC-Rmax may run the coherence probe (Eq. B3) on this likelihood: only on
+    /// categorical outcomes, for which its `N_probe` was derived and measured.
+    pub fn has_probe(&self) -> bool {
+        matches!(self, OutcomeLikelihood::Categorical)
+    }
+
     /// The Gaussian likelihood with the snake's prior: `mu_0 = 0`, `kappa_0 = 0.01` (the
     /// mean is the data's), `nu_0 = 5` pseudo-samples of spread 2 cm, 2 cm and 0.05 rad, about
     /// the within-terrain spread of one primitive's relocation the separability measurement
@@ -157,23 +163,23 @@ pub struct ScRmaxConfig {
 
 impl ScRmaxConfig {
     /// The same configuration with outcome likelihood `likelihood`. The Gaussian one (the
-    /// snake's continuous relocations) differs in two ways:
+    /// snake's continuous relocations) differs in three ways:
     /// - It fits eight seedings per restart. Its per-site log-likelihoods grow with every
     ///   continuous sample, so EM's basins are narrow and one seeding is a poor bet (a
     ///   design choice; the gain is not yet measured, `docs/snake_types.md`).
     /// - It plans on each site's own membership, without Eq. S. On the snake the coupling
     ///   cut told K's final type-map ARI on the seeded-23 layout from 0.94 to 0.62 (`sim
     ///   --bin snake-types`, `docs/snake_types.md`).
-    /// - It has no coherence probe (Eq. B3): its `N_probe` was derived for, and measured on,
-    ///   the grid's categorical outcomes only.
+    /// - It has no coherence probe (Eq. B3, [`OutcomeLikelihood::has_probe`]).
     pub fn with_likelihood(self, likelihood: OutcomeLikelihood) -> Self {
-        let (restart_tries, neighbour_coupling, exploration) = match likelihood {
-            OutcomeLikelihood::Categorical => (
-                self.restart_tries,
-                self.neighbour_coupling,
-                self.exploration,
-            ),
-            OutcomeLikelihood::Gaussian(_) => (8, 0.0, self.exploration.without_probe()),
+        let (restart_tries, neighbour_coupling) = match likelihood {
+            OutcomeLikelihood::Categorical => (self.restart_tries, self.neighbour_coupling),
+            OutcomeLikelihood::Gaussian(_) => (8, 0.0),
+        };
+        let exploration = if likelihood.has_probe() {
+            self.exploration
+        } else {
+            self.exploration.without_probe()
         };
         ScRmaxConfig {
             likelihood,
@@ -189,9 +195,10 @@ impl ScRmaxConfig {
     /// The Gaussian likelihood keeps no probe ([`Self::with_likelihood`]), whichever of the
     /// two is applied first.
     pub fn probing(self) -> Self {
-        let exploration = match self.likelihood {
-            OutcomeLikelihood::Categorical => self.exploration.probing(),
-            OutcomeLikelihood::Gaussian(_) => self.exploration,
+        let exploration = if self.likelihood.has_probe() {
+            self.exploration.probing()
+        } else {
+            self.exploration
         };
         ScRmaxConfig {
             exploration,
