@@ -334,18 +334,6 @@ fn clusters_parse_and_pick_the_learner() {
     let snake_env = agents::envs::snake::SnakeTaskConfig::default().spec();
     let on_the_snake = AnyLearner::new(kind, &snake_env, &gaussian, None).unwrap();
     assert_eq!(probe(&on_the_snake), 0.0);
-    // The planning law's pseudo-count: Jeffreys on the grid's categorical outcomes, Perks
-    // (one pseudo-sample in all) where theta only plans, on the snake's 27 outcomes.
-    let alpha0 = |l: &AnyLearner| match l {
-        AnyLearner::ScRmaxAuto(a) => a.config().types.alpha0,
-        AnyLearner::ScRmax(t) => t.config().alpha0,
-        _ => unreachable!("an SC-Rmax learner"),
-    };
-    assert_eq!(alpha0(&l), 0.5);
-    let n_outcomes = snake_env.ram.spec().n_outcomes as f64;
-    assert_eq!(alpha0(&on_the_snake), 1.0 / n_outcomes);
-    let told_snake = AnyLearner::new(LearnerKind::ScRmax, &snake_env, &gaussian, None).unwrap();
-    assert_eq!(alpha0(&told_snake), 1.0 / n_outcomes);
     // Bad input is an error and leaves the counts alone.
     let good = Transition {
         state: 3,

@@ -126,8 +126,7 @@ pub struct ScRmaxConfig {
     /// Known-ness threshold on effective type-action counts.
     pub m: f64,
     /// Dirichlet pseudo-count `alpha0` of the M-step. 0.5 (Jeffreys) keeps every `theta > 0`
-    /// without swamping types that have little data over the grid's 5 outcomes; the
-    /// Gaussian likelihood takes `1 / H` ([`Self::with_likelihood`]).
+    /// without swamping types that have little data.
     pub alpha0: f64,
     /// M-step damping `eta` in `(0, 1]`; 1 is plain (batch) EM.
     pub damping: f64,
@@ -164,7 +163,7 @@ pub struct ScRmaxConfig {
 
 impl ScRmaxConfig {
     /// The same configuration with outcome likelihood `likelihood`. The Gaussian one (the
-    /// snake's continuous relocations) differs in four ways:
+    /// snake's continuous relocations) differs in three ways:
     /// - It fits eight seedings per restart. Its per-site log-likelihoods grow with every
     ///   continuous sample, so EM's basins are narrow and one seeding is a poor bet (a
     ///   design choice; the gain is not yet measured, `docs/snake_types.md`).
@@ -172,18 +171,10 @@ impl ScRmaxConfig {
     ///   cut told K's final type-map ARI on the seeded-23 layout from 0.94 to 0.62 (`sim
     ///   --bin snake-types`, `docs/snake_types.md`).
     /// - It has no coherence probe (Eq. B3, [`OutcomeLikelihood::has_probe`]).
-    /// - Its planning law `theta` takes the Perks pseudo-count `alpha0 = 1 / H` (a prior
-    ///   worth one sample in all) instead of Jeffreys' 0.5. There `theta` only plans, and over
-    ///   the snake's `H = 27` outcomes Jeffreys' 13.5 pseudo-samples swamp a type-action known
-    ///   at `m = 10`: on `seeded-7`, seed 0, told K's model error at 15,000 samples fell from
-    ///   0.596 to 0.327 with its map unchanged (ARI 1.00), against the oracle's 0.366
-    ///   (`docs/snake_fig.md`).
     pub fn with_likelihood(self, likelihood: OutcomeLikelihood) -> Self {
-        let (restart_tries, neighbour_coupling, alpha0) = match likelihood {
-            OutcomeLikelihood::Categorical => {
-                (self.restart_tries, self.neighbour_coupling, self.alpha0)
-            }
-            OutcomeLikelihood::Gaussian(_) => (8, 0.0, 1.0 / crate::envs::snake::N_OUTCOMES as f64),
+        let (restart_tries, neighbour_coupling) = match likelihood {
+            OutcomeLikelihood::Categorical => (self.restart_tries, self.neighbour_coupling),
+            OutcomeLikelihood::Gaussian(_) => (8, 0.0),
         };
         let exploration = if likelihood.has_probe() {
             self.exploration
@@ -194,7 +185,6 @@ impl ScRmaxConfig {
             likelihood,
             restart_tries,
             neighbour_coupling,
-            alpha0,
             exploration,
             ..self
         }
